@@ -1,0 +1,250 @@
+"""Linear step-to-step (S2S) models of one horizontal axis: orbits, gains, feedforward.
+
+The model, per axis, with the pre-impact state ``x = [p, v]`` (COM position relative to
+the stance pivot, COM velocity) and the commanded step size ``u``::
+
+    x_{k+1} = A x_k + B u_k + C          (state)
+    y_k     = D x_k + E u_k + F          (actual step realised by the robot)
+
+For a period-2 (P2) gait there is one model per stance leg: the model of leg ``s`` maps
+the pre-impact state at the end of an ``s``-stance step to the pre-impact state at the
+end of the following (other-leg) step.
+
+All functions are pure; shapes: ``A (2, 2)``, ``B, C, D, x, K (2,)``, ``E, F, u`` scalars.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg
+
+from . import _validation as check
+from .stance import Stance
+
+_I2 = np.eye(2)
+_E2 = np.array([0.0, 1.0])
+
+#: default bound on condition numbers above which a matrix is treated as singular
+DEFAULT_COND_MAX = 1e8
+
+
+@dataclass(frozen=True)
+class S2SModel:
+    """Linear S2S model ``x+ = A x + B u + C`` with actual step ``y = D x + E u + F``.
+
+    Attributes: ``A (2, 2)``, ``B (2,)``, ``C (2,)``, ``D (2,)``, ``E`` and ``F`` floats.
+    Arrays are stored read-only.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    D: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    E: float = 1.0
+    F: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "A", check.frozen(check.array(self.A, (2, 2), "A")))
+        for name in ("B", "C", "D"):
+            object.__setattr__(self, name, check.frozen(check.array(getattr(self, name), (2,), name)))
+        object.__setattr__(self, "E", check.finite(self.E, "E"))
+        object.__setattr__(self, "F", check.finite(self.F, "F"))
+
+    # --- parameter matrix Theta = [A B C; D E F]^T -------------------------------------
+    @classmethod
+    def from_theta(cls, theta: np.ndarray) -> "S2SModel":
+        """Build from ``Theta`` of shape (4, 2) (state only) or (4, 3) (state and output).
+
+        Row layout (regressor ``phi = [p, v, u, 1]``): ``Theta[:, :2] = [A B C]^T`` and,
+        for (4, 3), ``Theta[:, 2] = [D E F]``.
+        """
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape not in ((4, 2), (4, 3)):
+            raise ValueError(f"theta must have shape (4, 2) or (4, 3), got shape {theta.shape}")
+        A, B, C = theta[:2, :2].T, theta[2, :2], theta[3, :2]
+        if theta.shape[1] == 2:
+            return cls(A, B, C)
+        return cls(A, B, C, theta[:2, 2], theta[2, 2], theta[3, 2])
+
+    def theta(self, with_output: bool = False) -> np.ndarray:
+        """``Theta = [A B C]^T`` (4, 2), or ``[A B C; D E F]^T`` (4, 3) if ``with_output``."""
+        th = np.zeros((4, 3 if with_output else 2))
+        th[:2, :2] = self.A.T
+        th[2, :2] = self.B
+        th[3, :2] = self.C
+        if with_output:
+            th[:, 2] = [self.D[0], self.D[1], self.E, self.F]
+        return th
+
+    def next_state(self, x: np.ndarray, u: float) -> np.ndarray:
+        """``A x + B u + C``, shape (2,)."""
+        return self.A @ x + self.B * u + self.C
+
+    def actual_step(self, x: np.ndarray, u: float) -> float:
+        """``D x + E u + F``."""
+        return float(self.D @ x + self.E * u + self.F)
+
+
+class P1Orbit(NamedTuple):
+    """Period-1 orbit: pre-impact state ``x (2,)`` and step size ``u``."""
+
+    x: np.ndarray
+    u: float
+
+
+class P2Orbit(NamedTuple):
+    """Period-2 orbit: pre-impact states at the end of left/right stance, and the steps
+    taken from them (``u_left`` is the step decided at the end of left stance)."""
+
+    x_left: np.ndarray
+    x_right: np.ndarray
+    u_left: float
+    u_right: float
+
+    def x(self, stance: Stance | str) -> np.ndarray:
+        return self.x_left if Stance.parse(stance) is Stance.LEFT else self.x_right
+
+    def u(self, stance: Stance | str) -> float:
+        return self.u_left if Stance.parse(stance) is Stance.LEFT else self.u_right
+
+
+# --- controllability and gains ----------------------------------------------------------
+def controllability_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``[B, A B]``, shape (2, 2)."""
+    return np.column_stack((B, A @ B))
+
+
+def is_controllable(A: np.ndarray, B: np.ndarray, cond_max: float = DEFAULT_COND_MAX) -> bool:
+    """True if ``[B, A B]`` is nonzero and has condition number below ``cond_max``."""
+    ctrb = controllability_matrix(A, B)
+    return bool(np.all(np.isfinite(ctrb)) and np.any(ctrb) and np.linalg.cond(ctrb) < cond_max)
+
+
+def is_well_conditioned(M: np.ndarray, cond_max: float = DEFAULT_COND_MAX) -> bool:
+    """True if the square matrix ``M`` is finite with condition number below ``cond_max``."""
+    return bool(np.all(np.isfinite(M)) and np.linalg.cond(M) < cond_max)
+
+
+def deadbeat_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Deadbeat gain for ``u = K x`` on a controllable 2x2 pair (Ackermann's formula).
+
+    ``K = -[0 1] [B, A B]^-1 A^2``, so that ``(A + B K)^2 = 0``. Returns shape (2,).
+    Raises ValueError if ``(A, B)`` is not controllable.
+    """
+    A = check.array(A, (2, 2), "A")
+    B = check.array(B, (2,), "B")
+    ctrb = controllability_matrix(A, B)
+    if not is_controllable(A, B):
+        raise ValueError(f"(A, B) is not controllable: [B, AB] = {ctrb.tolist()}")
+    return -_E2 @ np.linalg.solve(ctrb, A @ A)
+
+
+def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray | None = None, R: float = 10.0) -> np.ndarray:
+    """Discrete-time LQR gain for ``u = K x``: ``K = -(R + B^T P B)^-1 B^T P A``.
+
+    ``P`` solves the discrete algebraic Riccati equation with state weight ``Q (2, 2)``
+    (default identity) and input weight ``R > 0``. Returns shape (2,).
+    """
+    A = check.array(A, (2, 2), "A")
+    B = check.array(B, (2,), "B")
+    Q = np.eye(2) if Q is None else check.array(Q, (2, 2), "Q")
+    R = check.positive(R, "R")
+    P = scipy.linalg.solve_discrete_are(A, B[:, None], Q, np.array([[R]]))
+    return -(B @ P @ A) / (R + B @ P @ B)
+
+
+# --- orbits -----------------------------------------------------------------------------
+def p1_orbit_state(model: S2SModel, u: float) -> np.ndarray:
+    """P1 fixed point ``x* = (I - A)^-1 (B u + C)`` for the step ``u``; shape (2,)."""
+    return np.linalg.solve(_I2 - model.A, model.B * u + model.C)
+
+
+def p2_step_sizes(v_des: float, period: float, step_width: float) -> tuple[float, float]:
+    """Lateral P2 steps ``(u_left, u_right)`` with ``u_left + u_right = 2 v_des T``.
+
+    Symmetric choice about the mean step: ``u_left = v_des T - w`` (left stance steps the
+    right foot to the right), ``u_right = v_des T + w``; ``w = step_width`` is the lateral
+    foot spacing when stepping in place.
+    """
+    mean = check.finite(v_des, "v_des") * check.positive(period, "period")
+    w = check.nonnegative(step_width, "step_width")
+    return mean - w, mean + w
+
+
+def p2_orbit_states(
+    model_left: S2SModel, model_right: S2SModel, u_left: float, u_right: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """P2 fixed points ``(x_left, x_right)`` of leg-dependent models, each shape (2,).
+
+    ``x_L = (I - A_R A_L)^-1 (A_R B_L u_L + B_R u_R + A_R C_L + C_R)`` and
+    ``x_R = A_L x_L + B_L u_L + C_L`` (identical to the symmetric formula with L/R swapped).
+    """
+    mL, mR = model_left, model_right
+    x_left = np.linalg.solve(
+        _I2 - mR.A @ mL.A, mR.A @ (mL.B * u_left + mL.C) + mR.B * u_right + mR.C
+    )
+    return x_left, mL.next_state(x_left, u_left)
+
+
+# --- output-tracking feedforward ---------------------------------------------------------
+def split_feedforward(w: float, r: float) -> tuple[float, float]:
+    """Split the feedforward ``w = k_f r + b_f``: ``(w / r, 0)`` if ``r != 0`` else ``(0, w)``."""
+    return (w / r, 0.0) if r != 0.0 else (0.0, w)
+
+
+def p1_output_feedforward(model: S2SModel, K: np.ndarray, r: float) -> tuple[float, float]:
+    """``(k_f, b_f)`` so that ``u = K x + k_f r + b_f`` makes the equilibrium actual step ``r``.
+
+    With ``M = (D + E K)(I - A - B K)^-1`` and ``w = k_f r + b_f`` the equilibrium step is
+    ``y_e = (M B + E) w + M C + F``; solving ``y_e = r`` gives
+    ``w = (M B + E)^-1 (r - F - M C)``. Raises ValueError if ``M B + E`` is zero.
+    """
+    m = model
+    M = np.linalg.solve((_I2 - m.A - np.outer(m.B, K)).T, m.D + m.E * K)  # row vector (2,)
+    gain = float(M @ m.B + m.E)
+    if not np.isfinite(gain) or abs(gain) < 1e-9:
+        raise ValueError(f"output feedforward undefined: M B + E = {gain!r}")
+    return split_feedforward((r - m.F - float(M @ m.C)) / gain, r)
+
+
+def closed_loop_equilibrium(model: S2SModel, K: np.ndarray, w: float) -> np.ndarray:
+    """Fixed point of ``x+ = A x + B (K x + w) + C``: ``(I - A - B K)^-1 (B w + C)``; (2,)."""
+    return np.linalg.solve(_I2 - model.A - np.outer(model.B, K), model.B * w + model.C)
+
+
+def p2_output_feedforward(
+    model_left: S2SModel,
+    model_right: S2SModel,
+    K_left: np.ndarray,
+    K_right: np.ndarray,
+    r_left: float,
+    r_right: float,
+) -> tuple[float, float]:
+    """Feedforward ``(w_left, w_right)`` for ``u_s = K_s x + w_s`` on a P2 gait, so that the
+    periodic actual steps are ``r_left`` and ``r_right``.
+
+    The closed-loop periodic states are affine in ``w = (w_L, w_R)``, so are the actual
+    steps ``y_s = (D_s + E_s K_s) x_s + E_s w_s + F_s``; the 2x2 system ``y(w) = r`` is
+    solved exactly. Split each with :func:`split_feedforward` to get ``k_f, b_f``.
+    """
+
+    def steps(w: np.ndarray) -> np.ndarray:
+        closed_l = S2SModel(model_left.A + np.outer(model_left.B, K_left), model_left.B,
+                            model_left.C + model_left.B * w[0])
+        closed_r = S2SModel(model_right.A + np.outer(model_right.B, K_right), model_right.B,
+                            model_right.C + model_right.B * w[1])
+        x_l, x_r = p2_orbit_states(closed_l, closed_r, 0.0, 0.0)
+        return np.array([
+            (model_left.D + model_left.E * K_left) @ x_l + model_left.E * w[0] + model_left.F,
+            (model_right.D + model_right.E * K_right) @ x_r + model_right.E * w[1] + model_right.F,
+        ])
+
+    y0 = steps(np.zeros(2))
+    jac = np.column_stack((steps(np.array([1.0, 0.0])) - y0, steps(np.array([0.0, 1.0])) - y0))
+    if not is_well_conditioned(jac):
+        raise ValueError(f"P2 output feedforward undefined: step sensitivity {jac.tolist()}")
+    w = np.linalg.solve(jac, np.array([r_left, r_right]) - y0)
+    return float(w[0]), float(w[1])

@@ -1,0 +1,437 @@
+"""Stepping controllers (foot placement from the S2S state) behind one interface.
+
+Three controllers, built by name with :func:`make_stepping_controller`:
+
+- ``"hlip"``: the fixed H-LIP model, ``u = u* + K (x - x*)``, no learning;
+- ``"adaptive-state"``: state tracking on a learned ``x+ = A x + B u + C``:
+  ``x* = (I - A)^-1 (B u* + C)``, ``u = u* + K (x - x*)``, ``K`` the deadbeat (or LQR) gain
+  of the current estimate, recomputed after every accepted update;
+- ``"adaptive-output"``: output tracking; also learns the actual step
+  ``y = D x + E u + F`` (``Theta`` is 4x3) and commands ``u = K x + k_f r + b_f`` so that
+  the equilibrium *actual* step equals ``r = u*``.
+
+Each supports a P1 orbit (one model; used for the sagittal axis) or a P2 orbit (one model
+per stance leg, each learned only from the steps taken from its own stance; used for the
+lateral axis). Data flow at every touchdown (:meth:`SteppingController.on_impact`):
+``phi_k = [x_{k-1}; u_{k-1}; 1]`` with the previous pre-impact state and commanded step,
+``z_k = x_k`` (state tracking) or ``[x_k; y_{k-1}]`` (output tracking).
+"""
+
+from __future__ import annotations
+
+import logging
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import ClassVar, NamedTuple, Optional, Sequence
+
+import numpy as np
+
+from . import _validation as check
+from .estimators import EstimatorConfig, ParameterEstimator, make_estimator
+from .hlip import GRAVITY, HLIPModel
+from .s2s import (
+    DEFAULT_COND_MAX,
+    S2SModel,
+    closed_loop_equilibrium,
+    deadbeat_gain,
+    is_controllable,
+    is_well_conditioned,
+    lqr_gain,
+    p1_orbit_state,
+    p1_output_feedforward,
+    p2_orbit_states,
+    p2_output_feedforward,
+    p2_step_sizes,
+    split_feedforward,
+)
+from .stance import Stance
+
+logger = logging.getLogger(__name__)
+
+ORBITS = ("P1", "P2")
+GAINS = ("deadbeat", "lqr")
+
+
+@dataclass(frozen=True)
+class StepLimits:
+    """Step-size limits (m). Sagittal: ``|u| <= sagittal_max``. Lateral: ``|u|`` in
+    ``[lateral_min, lateral_max]`` with the sign of the stance leg (left stance steps right)."""
+
+    sagittal_max: float = 1.0
+    lateral_min: float = 0.06
+    lateral_max: float = 0.6
+
+    def __post_init__(self) -> None:
+        check.positive(self.sagittal_max, "sagittal_max")
+        check.nonnegative(self.lateral_min, "lateral_min")
+        check.positive(self.lateral_max, "lateral_max")
+        if self.lateral_min > self.lateral_max:
+            raise ValueError(f"lateral_min {self.lateral_min!r} exceeds lateral_max {self.lateral_max!r}")
+
+    def clip_sagittal(self, u: float) -> float:
+        """``u`` clipped to ``[-sagittal_max, sagittal_max]``."""
+        return min(max(u, -self.sagittal_max), self.sagittal_max)
+
+    def clip_lateral(self, u: float, stance: Stance | str) -> float:
+        """``u`` clipped to the lateral range of the stance leg's side."""
+        sign = Stance.parse(stance).lateral_sign
+        return sign * min(max(sign * u, self.lateral_min), self.lateral_max)
+
+
+@dataclass(frozen=True)
+class SteppingConfig:
+    """Configuration of one axis' stepping controller.
+
+    Attributes:
+        hlip: H-LIP of the axis (z0, durations, g): the nominal / initial model.
+        orbit: ``"P1"`` (sagittal) or ``"P2"`` (lateral, leg-dependent models).
+        step_width: P2 lateral foot spacing when stepping in place (m).
+        gain: ``"deadbeat"`` (Ackermann, ``(A + B K)^2 = 0``) or ``"lqr"``.
+        lqr_Q, lqr_R: LQR weights (``Q (2, 2)``, ``R > 0``).
+        limits: step-size limits (P1: sagittal, P2: lateral), None for none.
+        estimator: estimator method, gain and safeguards (adaptive controllers).
+        cond_max: condition number above which a learned matrix counts as singular.
+    """
+
+    hlip: HLIPModel
+    orbit: str = "P1"
+    step_width: float = 0.3
+    gain: str = "deadbeat"
+    lqr_Q: tuple = ((1.0, 0.0), (0.0, 1.0))
+    lqr_R: float = 10.0
+    limits: Optional[StepLimits] = field(default_factory=StepLimits)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    cond_max: float = DEFAULT_COND_MAX
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.hlip, HLIPModel):
+            raise ValueError(f"hlip must be an HLIPModel, got {self.hlip!r}")
+        if self.orbit not in ORBITS:
+            raise ValueError(f"orbit must be one of {list(ORBITS)}, got {self.orbit!r}")
+        if self.gain not in GAINS:
+            raise ValueError(f"gain must be one of {list(GAINS)}, got {self.gain!r}")
+        check.nonnegative(self.step_width, "step_width")
+        check.array(self.lqr_Q, (2, 2), "lqr_Q")
+        check.positive(self.lqr_R, "lqr_R")
+        check.positive(self.cond_max, "cond_max")
+
+
+class LegPlan(NamedTuple):
+    """Plan for the steps taken from one stance (one entry for P1).
+
+    ``x_target (2,)``: target pre-impact state (``x*``, or the closed-loop equilibrium for
+    output tracking); ``u_ref``: desired step ``u*`` (= output reference ``r``);
+    ``feedforward``: ``w = k_f r + b_f`` (output tracking; 0 for state tracking).
+    """
+
+    x_target: np.ndarray
+    u_ref: float
+    feedforward: float = 0.0
+
+
+class SteppingController(ABC):
+    """Common interface of the stepping controllers (see the module docstring).
+
+    Call :meth:`step_size` as often as wanted (every control tick, with the predicted
+    pre-impact state) and :meth:`on_impact` once per touchdown.
+    """
+
+    #: controller name used by :func:`make_stepping_controller`
+    name: ClassVar[str]
+    #: whether the model is learned online
+    adaptive: ClassVar[bool] = True
+    #: whether the actual step is learned too (Theta (4, 3) instead of (4, 2))
+    with_output: ClassVar[bool] = False
+
+    def __init__(self, config: SteppingConfig) -> None:
+        if not isinstance(config, SteppingConfig):
+            raise ValueError(f"config must be a SteppingConfig, got {config!r}")
+        self.config = config
+        self._p2 = config.orbit == "P2"
+        self._n_slots = 2 if self._p2 else 1
+        self._Q = np.asarray(config.lqr_Q, dtype=float)
+        self.reset()
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the learned models, the step history and the diagnostics."""
+        nominal = self.config.hlip.model
+        self._models = [nominal] * self._n_slots
+        self._gains = [self._gain(nominal)] * self._n_slots
+        self._estimators: list[ParameterEstimator] = []
+        if self.adaptive:
+            theta0 = nominal.theta(self.with_output)
+            self._estimators = [make_estimator(theta0, self.config.estimator, self._validator(i))
+                                for i in range(self._n_slots)]
+        self._version = 0
+        self._plan_cache: Optional[tuple[float, int, list[LegPlan]]] = None
+        self._prev: Optional[tuple[np.ndarray, float, float, int]] = None
+        self.last_prediction_error: Optional[np.ndarray] = None
+        self.last_target: Optional[np.ndarray] = None
+        self.last_step: Optional[float] = None
+
+    # --- control ------------------------------------------------------------------------
+    def step_size(self, x: np.ndarray, stance: Stance | str = Stance.LEFT, v_des: float = 0.0) -> float:
+        """Step size ``u`` (m) for the pre-impact state ``x (2,)`` of the current step.
+
+        Args:
+            x: (predicted) pre-impact state ``[p, v]`` at the end of this stance.
+            stance: current stance leg (selects the model for P2; ignored for P1).
+            v_des: desired mean velocity of the axis (m/s).
+        """
+        x = check.array(x, (2,), "x")
+        stance = Stance.parse(stance)
+        slot = self._slot(stance)
+        plan = self._plan(check.finite(v_des, "v_des"))[slot]
+        u = self._command(slot, x, plan)
+        limits = self.config.limits
+        if limits is not None:
+            u = limits.clip_lateral(u, stance) if self._p2 else limits.clip_sagittal(u)
+        self.last_target = plan.x_target
+        self.last_step = u
+        return u
+
+    def on_impact(self, x_pre: np.ndarray, u_cmd: float, u_actual: Optional[float] = None,
+                  stance: Stance | str = Stance.LEFT) -> None:
+        """Record a touchdown and learn from the previous step.
+
+        Args:
+            x_pre: measured pre-impact state ``x_k (2,)`` at the end of this stance.
+            u_cmd: step size commanded for this touchdown (the last :meth:`step_size`).
+            u_actual: step size actually realised (measured after touchdown); default ``u_cmd``.
+            stance: the stance leg of the step that just ended.
+        """
+        x_pre = check.array(x_pre, (2,), "x_pre")
+        u_cmd = check.finite(u_cmd, "u_cmd")
+        y = u_cmd if u_actual is None else check.finite(u_actual, "u_actual")
+        slot = self._slot(Stance.parse(stance))
+        if self._prev is not None:
+            x_prev, u_prev, y_prev, prev_slot = self._prev
+            if self._p2 and prev_slot == slot:
+                logger.warning("P2 stance did not alternate (%s twice); step not used for learning", stance)
+            else:
+                phi = np.array([x_prev[0], x_prev[1], u_prev, 1.0])
+                z = np.array([x_pre[0], x_pre[1], y_prev]) if self.with_output else x_pre
+                self.last_prediction_error = z - self._models[prev_slot].theta(self.with_output).T @ phi
+                if self.adaptive and self._estimators[prev_slot].update(phi, z):
+                    self._set_model(prev_slot, S2SModel.from_theta(self._estimators[prev_slot].theta))
+        self._prev = (x_pre, u_cmd, y, slot)
+
+    # --- introspection ------------------------------------------------------------------
+    def model(self, stance: Stance | str = Stance.LEFT) -> S2SModel:
+        """Current model used from ``stance`` (A, B, C and D, E, F)."""
+        return self._models[self._slot(Stance.parse(stance))]
+
+    def gain(self, stance: Stance | str = Stance.LEFT) -> np.ndarray:
+        """Current feedback gain ``K (2,)`` for ``stance``."""
+        return self._gains[self._slot(Stance.parse(stance))].copy()
+
+    def plan(self, v_des: float, stance: Stance | str = Stance.LEFT) -> LegPlan:
+        """Target pre-impact state, desired step and feedforward for ``stance`` at ``v_des``."""
+        return self._plan(check.finite(v_des, "v_des"))[self._slot(Stance.parse(stance))]
+
+    def target(self, v_des: float, stance: Stance | str = Stance.LEFT) -> np.ndarray:
+        """Target pre-impact state ``x* (2,)`` for ``stance`` at ``v_des``."""
+        return self.plan(v_des, stance).x_target.copy()
+
+    def feedforward(self, v_des: float, stance: Stance | str = Stance.LEFT) -> tuple[float, float]:
+        """``(k_f, b_f)`` of ``u = K x + k_f r + b_f`` (output tracking; (0, 0) otherwise)."""
+        p = self.plan(v_des, stance)
+        return split_feedforward(p.feedforward, p.u_ref)
+
+    @property
+    def estimators(self) -> tuple[ParameterEstimator, ...]:
+        """The estimators (one for P1, left/right for P2; empty if not adaptive)."""
+        return tuple(self._estimators)
+
+    @property
+    def n_updates(self) -> int:
+        """Accepted model updates (all legs)."""
+        return sum(e.n_updates for e in self._estimators)
+
+    @property
+    def n_refused(self) -> int:
+        """Refused model updates (all legs)."""
+        return sum(e.n_refused for e in self._estimators)
+
+    # --- internals ----------------------------------------------------------------------
+    def _slot(self, stance: Stance) -> int:
+        return int(self._p2 and stance is Stance.RIGHT)
+
+    def _gain(self, model: S2SModel) -> np.ndarray:
+        if self.config.gain == "lqr":
+            return lqr_gain(model.A, model.B, self._Q, self.config.lqr_R)
+        return deadbeat_gain(model.A, model.B)
+
+    def _set_model(self, slot: int, model: S2SModel) -> None:
+        self._models[slot] = model
+        self._gains[slot] = self._gain(model)
+        self._version += 1
+
+    def _validator(self, slot: int):
+        """Validity check of a candidate Theta for ``slot`` (used to refuse updates)."""
+
+        def valid(theta: np.ndarray) -> bool:
+            cond_max = self.config.cond_max
+            models = list(self._models)
+            models[slot] = S2SModel.from_theta(theta)
+            m = models[slot]
+            if not is_controllable(m.A, m.B, cond_max):
+                return False
+            if self._p2:
+                fixed_point = np.eye(2) - models[1 - slot].A @ m.A
+            else:
+                fixed_point = np.eye(2) - m.A
+            if not is_well_conditioned(fixed_point, cond_max):
+                return False
+            try:
+                gains = [self._gain(mi) for mi in models]
+                self._make_plans(models, gains, 1.0)
+            except (ValueError, np.linalg.LinAlgError):
+                return False
+            return True
+
+        return valid
+
+    def _plan(self, v_des: float) -> list[LegPlan]:
+        cache = self._plan_cache
+        if cache is None or cache[0] != v_des or cache[1] != self._version:
+            cache = (v_des, self._version, self._make_plans(self._models, self._gains, v_des))
+            self._plan_cache = cache
+        return cache[2]
+
+    def _references(self, v_des: float) -> list[float]:
+        """Desired steps ``u*`` per slot."""
+        period = self.config.hlip.period
+        if self._p2:
+            return list(p2_step_sizes(v_des, period, self.config.step_width))
+        return [v_des * period]
+
+    @abstractmethod
+    def _make_plans(self, models: Sequence[S2SModel], gains: Sequence[np.ndarray], v_des: float) -> list[LegPlan]:
+        """Plans per slot for ``v_des`` with the given models and gains."""
+
+    @abstractmethod
+    def _command(self, slot: int, x: np.ndarray, plan: LegPlan) -> float:
+        """Unclipped step size."""
+
+
+class StateTrackingController(SteppingController):
+    """Adaptive state tracking: ``u = u* + K (x - x*)`` on the learned ``(A, B, C)``."""
+
+    name = "adaptive-state"
+
+    def _make_plans(self, models, gains, v_des):
+        refs = self._references(v_des)
+        if self._p2:
+            xs = p2_orbit_states(models[0], models[1], refs[0], refs[1])
+        else:
+            xs = (p1_orbit_state(models[0], refs[0]),)
+        return [LegPlan(check.frozen(x), u) for x, u in zip(xs, refs)]
+
+    def _command(self, slot, x, plan):
+        return float(plan.u_ref + self._gains[slot] @ (x - plan.x_target))
+
+
+class HLIPController(StateTrackingController):
+    """H-LIP stepping: state tracking on the fixed H-LIP model (no learning)."""
+
+    name = "hlip"
+    adaptive = False
+
+
+class OutputTrackingController(SteppingController):
+    """Adaptive output tracking: ``u = K x + k_f r + b_f`` with ``r = u*``, so that the
+    equilibrium actual step ``y = D x + E u + F`` of the learned model equals ``u*``."""
+
+    name = "adaptive-output"
+    with_output = True
+
+    def _make_plans(self, models, gains, v_des):
+        refs = self._references(v_des)
+        if self._p2:
+            ws = p2_output_feedforward(models[0], models[1], gains[0], gains[1], refs[0], refs[1])
+            closed = [S2SModel(m.A + np.outer(m.B, K), m.B, m.C) for m, K in zip(models, gains)]
+            xs = p2_orbit_states(closed[0], closed[1], ws[0], ws[1])
+        else:
+            k_f, b_f = p1_output_feedforward(models[0], gains[0], refs[0])
+            ws = (k_f * refs[0] + b_f,)
+            xs = (closed_loop_equilibrium(models[0], gains[0], ws[0]),)
+        return [LegPlan(check.frozen(x), r, w) for x, r, w in zip(xs, refs, ws)]
+
+    def _command(self, slot, x, plan):
+        return float(self._gains[slot] @ x + plan.feedforward)
+
+
+_CONTROLLERS: dict[str, type[SteppingController]] = {
+    cls.name: cls for cls in (HLIPController, StateTrackingController, OutputTrackingController)
+}
+CONTROLLER_NAMES = tuple(_CONTROLLERS)
+
+
+def make_stepping_controller(name: str, config: SteppingConfig) -> SteppingController:
+    """Build the stepping controller ``name`` (one of :data:`CONTROLLER_NAMES`)."""
+    try:
+        cls = _CONTROLLERS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown stepping controller {name!r}; valid names: {list(CONTROLLER_NAMES)}") from None
+    return cls(config)
+
+
+@dataclass(frozen=True)
+class Stepping3DConfig:
+    """Shared parameters of a sagittal P1 + lateral P2 controller pair."""
+
+    z0: float = 0.75
+    t_ssp: float = 0.3
+    t_dsp: float = 0.0
+    g: float = GRAVITY
+    step_width: float = 0.3
+    gain: str = "deadbeat"
+    limits: Optional[StepLimits] = field(default_factory=StepLimits)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+    def axis_config(self, orbit: str) -> SteppingConfig:
+        """The per-axis configuration (``orbit`` "P1" or "P2")."""
+        return SteppingConfig(HLIPModel(self.z0, self.t_ssp, self.t_dsp, self.g), orbit=orbit,
+                              step_width=self.step_width, gain=self.gain, limits=self.limits,
+                              estimator=self.estimator)
+
+
+class Stepping3D:
+    """3-D stepping: a sagittal P1 and a lateral P2 controller sharing z0 and durations.
+
+    Args:
+        name: controller name for both axes, or ``(sagittal_name, lateral_name)``.
+        config: shared parameters.
+    """
+
+    def __init__(self, name: str | tuple[str, str] = "hlip", config: Stepping3DConfig = Stepping3DConfig()) -> None:
+        sagittal_name, lateral_name = (name, name) if isinstance(name, str) else name
+        self.config = config
+        self.sagittal = make_stepping_controller(sagittal_name, config.axis_config("P1"))
+        self.lateral = make_stepping_controller(lateral_name, config.axis_config("P2"))
+
+    def step_size(self, x_sagittal: np.ndarray, x_lateral: np.ndarray, stance: Stance | str,
+                  v_des: tuple[float, float]) -> tuple[float, float]:
+        """Steps ``(u_x, u_y)`` from the S2S states ``(2,)`` of both axes and ``v_des = (v_x, v_y)``."""
+        vx, vy = _pair(v_des, "v_des")
+        return (self.sagittal.step_size(x_sagittal, stance, vx),
+                self.lateral.step_size(x_lateral, stance, vy))
+
+    def on_impact(self, x_sagittal: np.ndarray, x_lateral: np.ndarray, stance: Stance | str,
+                  u_cmd: tuple[float, float], u_actual: Optional[tuple[float, float]] = None) -> None:
+        """Touchdown of the step that ended ``stance``: commanded and actual ``(u_x, u_y)``."""
+        ux, uy = _pair(u_cmd, "u_cmd")
+        ax, ay = (None, None) if u_actual is None else _pair(u_actual, "u_actual")
+        self.sagittal.on_impact(x_sagittal, ux, ax, stance)
+        self.lateral.on_impact(x_lateral, uy, ay, stance)
+
+    def reset(self) -> None:
+        self.sagittal.reset()
+        self.lateral.reset()
+
+
+def _pair(value, name: str) -> tuple[float, float]:
+    arr = check.array(value, (2,), name)
+    return float(arr[0]), float(arr[1])

@@ -1,0 +1,48 @@
+"""Robot descriptions for stepwise: one source, emitted for Pinocchio, MuJoCo and PyBullet.
+
+>>> import robots
+>>> cassie = robots.load("cassie")                      # doctest: +SKIP
+>>> heavy = robots.load("cassie", payload_mass=10.0)     # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from .build import Variant, build_model, cache_root
+from .description import RobotDescription
+from .model import RobotModel, pinocchio_from_urdf
+
+__all__ = ["load", "known_robots", "RobotModel", "RobotDescription", "Variant", "cache_root",
+           "pinocchio_from_urdf"]
+
+
+def _load_cassie(variant: Variant) -> RobotModel:
+    from . import cassie
+
+    desc = cassie.build_description()
+    base = cassie.description_dir()
+    sources = [f"{base}/robots/cassie_v2.sdf", f"{base}/robots/cassie.sdf"]
+    return build_model(desc, sources, variant, stand_free_joints=["left-foot-op", "right-foot-op", "left-knee-op", "right-knee-op"],
+                       leg_patterns=cassie.LEG_SCALE_PATTERNS)
+
+
+_LOADERS = {"cassie": _load_cassie}
+
+
+def known_robots() -> list[str]:
+    """Names accepted by :func:`load`."""
+    return sorted(_LOADERS)
+
+
+def load(name: str, payload_mass: float = 0.0, payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.15),
+         leg_mass_scale: float = 1.0) -> RobotModel:
+    """Load a robot model (generated files are cached and rebuilt when the source changes).
+
+    Args:
+        name: one of :func:`known_robots`.
+        payload_mass: kg of a box fixed on the base, unknown to nothing: all engines get it.
+        payload_offset: payload centre in the base frame, m.
+        leg_mass_scale: factor on the mass and inertia of the leg links.
+    """
+    if name not in _LOADERS:
+        raise ValueError(f"unknown robot {name!r}; known robots: {', '.join(known_robots())}")
+    return _LOADERS[name](Variant(float(payload_mass), tuple(payload_offset), float(leg_mass_scale)))

@@ -1,0 +1,77 @@
+"""Small rigid-transform helpers (4x4 homogeneous matrices, numpy only).
+
+Conventions: ``T_a_b`` is the pose of frame ``b`` expressed in frame ``a``; a point
+``p_b`` in frame ``b`` maps to ``T_a_b @ [p_b, 1]`` in frame ``a``. Roll-pitch-yaw angles
+follow URDF/SDF: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) from roll, pitch, yaw (3,)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (3,) of a rotation matrix (3, 3) (inverse of :func:`rpy_to_matrix`)."""
+    pitch = np.arctan2(-rot[2, 0], np.hypot(rot[0, 0], rot[1, 0]))
+    if abs(np.cos(pitch)) < 1e-10:  # gimbal lock: put everything in yaw
+        return np.array([0.0, pitch, np.arctan2(-rot[0, 1], rot[1, 1])])
+    return np.array([np.arctan2(rot[2, 1], rot[2, 2]), pitch, np.arctan2(rot[1, 0], rot[0, 0])])
+
+
+def matrix_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
+    """Unit quaternion (4,) in (w, x, y, z) order of a rotation matrix (3, 3)."""
+    m = rot
+    tr = np.trace(m)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q)
+    return q / np.linalg.norm(q) * (1.0 if q[0] >= 0 else -1.0)
+
+
+def make_transform(rot: np.ndarray | None = None, pos: np.ndarray | None = None) -> np.ndarray:
+    """Homogeneous transform (4, 4) from a rotation (3, 3) and a translation (3,)."""
+    t = np.eye(4)
+    if rot is not None:
+        t[:3, :3] = rot
+    if pos is not None:
+        t[:3, 3] = pos
+    return t
+
+
+def pose_to_transform(pose6: np.ndarray) -> np.ndarray:
+    """Transform (4, 4) of an SDF/URDF pose ``[x, y, z, roll, pitch, yaw]`` (6,)."""
+    pose6 = np.asarray(pose6, dtype=float)
+    return make_transform(rpy_to_matrix(pose6[3:]), pose6[:3])
+
+
+def inverse(t: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform (4, 4)."""
+    inv = np.eye(4)
+    inv[:3, :3] = t[:3, :3].T
+    inv[:3, 3] = -t[:3, :3].T @ t[:3, 3]
+    return inv
+
+
+def transform_point(t: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Apply transform (4, 4) to point (3,)."""
+    return t[:3, :3] @ np.asarray(p, dtype=float) + t[:3, 3]
