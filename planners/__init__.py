@@ -1,0 +1,63 @@
+"""Step planning for bipedal walking: H-LIP stepping, adaptive step-to-step (S2S)
+learning (state and output tracking), gait timing and step trajectories.
+
+Pure numpy/scipy; imports nothing else of the project.
+"""
+
+from .bezier import Bezier, TrajectoryPoint
+from .estimators import (
+    ESTIMATOR_METHODS,
+    EstimatorConfig,
+    ParameterEstimator,
+    ProjectionEstimator,
+    RLSEstimator,
+    make_estimator,
+)
+from .gait import GaitClock, GaitTiming, StepTrajectories, StepTrajectoryConfig
+from .hlip import GRAVITY, HLIPModel
+from .s2s import (
+    P1Orbit,
+    P2Orbit,
+    S2SModel,
+    closed_loop_equilibrium,
+    condition_number,
+    controllability_matrix,
+    deadbeat_gain,
+    is_controllable,
+    lqr_gain,
+    p1_orbit_state,
+    p1_output_feedforward,
+    p2_orbit_states,
+    p2_output_feedforward,
+    p2_step_sizes,
+    split_feedforward,
+)
+from .stance import Stance
+from .stepping import (
+    CONTROLLER_NAMES,
+    HLIPController,
+    LegPlan,
+    OutputTrackingController,
+    StateTrackingController,
+    StepLimits,
+    Stepping3D,
+    Stepping3DConfig,
+    SteppingConfig,
+    SteppingController,
+    make_stepping_controller,
+)
+
+__all__ = [
+    "Bezier", "TrajectoryPoint",
+    "ESTIMATOR_METHODS", "EstimatorConfig", "ParameterEstimator", "ProjectionEstimator", "RLSEstimator",
+    "make_estimator",
+    "GaitClock", "GaitTiming", "StepTrajectories", "StepTrajectoryConfig",
+    "GRAVITY", "HLIPModel",
+    "P1Orbit", "P2Orbit", "S2SModel", "closed_loop_equilibrium", "condition_number", "controllability_matrix",
+    "deadbeat_gain", "is_controllable", "lqr_gain", "p1_orbit_state", "p1_output_feedforward",
+    "p2_orbit_states", "p2_output_feedforward", "p2_step_sizes", "split_feedforward",
+    "Stance",
+    "CONTROLLER_NAMES", "HLIPController", "LegPlan", "OutputTrackingController", "StateTrackingController",
+    "StepLimits", "Stepping3D", "Stepping3DConfig", "SteppingConfig", "SteppingController",
+    "make_stepping_controller",
+]

@@ -117,15 +117,26 @@ def controllability_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.column_stack((B, A @ B))
 
 
+def condition_number(M: np.ndarray) -> float:
+    """2-norm condition number of a square matrix (closed form for 2x2); inf if singular."""
+    if M.shape != (2, 2):
+        return float(np.linalg.cond(M))
+    a = float(M[0, 0] ** 2 + M[0, 1] ** 2 + M[1, 0] ** 2 + M[1, 1] ** 2)
+    d = abs(float(M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]))
+    if not (d > 0.0 and np.isfinite(a)):
+        return np.inf
+    # singular values s1 >= s2: s1^2 + s2^2 = a, s1 s2 = d, so s1 / s2 = s1^2 / d
+    return (a + np.sqrt(max(a * a - 4.0 * d * d, 0.0))) / (2.0 * d)
+
+
 def is_controllable(A: np.ndarray, B: np.ndarray, cond_max: float = DEFAULT_COND_MAX) -> bool:
-    """True if ``[B, A B]`` is nonzero and has condition number below ``cond_max``."""
-    ctrb = controllability_matrix(A, B)
-    return bool(np.all(np.isfinite(ctrb)) and np.any(ctrb) and np.linalg.cond(ctrb) < cond_max)
+    """True if ``[B, A B]`` has condition number below ``cond_max``."""
+    return bool(condition_number(controllability_matrix(A, B)) < cond_max)
 
 
 def is_well_conditioned(M: np.ndarray, cond_max: float = DEFAULT_COND_MAX) -> bool:
-    """True if the square matrix ``M`` is finite with condition number below ``cond_max``."""
-    return bool(np.all(np.isfinite(M)) and np.linalg.cond(M) < cond_max)
+    """True if the square matrix ``M`` has condition number below ``cond_max``."""
+    return bool(condition_number(M) < cond_max)
 
 
 def deadbeat_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -139,7 +150,9 @@ def deadbeat_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     ctrb = controllability_matrix(A, B)
     if not is_controllable(A, B):
         raise ValueError(f"(A, B) is not controllable: [B, AB] = {ctrb.tolist()}")
-    return -_E2 @ np.linalg.solve(ctrb, A @ A)
+    # [0 1] [B, AB]^-1 is the second row of the inverse: [-b1, b0] / det with b = B
+    det = ctrb[0, 0] * ctrb[1, 1] - ctrb[0, 1] * ctrb[1, 0]
+    return -(np.array([-ctrb[1, 0], ctrb[0, 0]]) / det) @ (A @ A)
 
 
 def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray | None = None, R: float = 10.0) -> np.ndarray:

@@ -159,6 +159,7 @@ class SteppingController(ABC):
         self._models = [nominal] * self._n_slots
         self._gains = [self._gain(nominal)] * self._n_slots
         self._estimators: list[ParameterEstimator] = []
+        self._validated: list[Optional[tuple[np.ndarray, S2SModel, np.ndarray]]] = [None] * self._n_slots
         if self.adaptive:
             theta0 = nominal.theta(self.with_output)
             self._estimators = [make_estimator(theta0, self.config.estimator, self._validator(i))
@@ -214,7 +215,9 @@ class SteppingController(ABC):
                 z = np.array([x_pre[0], x_pre[1], y_prev]) if self.with_output else x_pre
                 self.last_prediction_error = z - self._models[prev_slot].theta(self.with_output).T @ phi
                 if self.adaptive and self._estimators[prev_slot].update(phi, z):
-                    self._set_model(prev_slot, S2SModel.from_theta(self._estimators[prev_slot].theta))
+                    theta, model, gain = self._validated[prev_slot]
+                    assert np.array_equal(theta, self._estimators[prev_slot].theta)
+                    self._set_model(prev_slot, model, gain)
         self._prev = (x_pre, u_cmd, y, slot)
 
     # --- introspection ------------------------------------------------------------------
@@ -263,32 +266,32 @@ class SteppingController(ABC):
             return lqr_gain(model.A, model.B, self._Q, self.config.lqr_R)
         return deadbeat_gain(model.A, model.B)
 
-    def _set_model(self, slot: int, model: S2SModel) -> None:
+    def _set_model(self, slot: int, model: S2SModel, gain: np.ndarray) -> None:
         self._models[slot] = model
-        self._gains[slot] = self._gain(model)
+        self._gains[slot] = gain
         self._version += 1
 
     def _validator(self, slot: int):
-        """Validity check of a candidate Theta for ``slot`` (used to refuse updates)."""
+        """Validity check of a candidate Theta for ``slot`` (refuses updates that break the
+        controller: (A, B) uncontrollable, no fixed point, no gain or feedforward). The model
+        and gain of the last candidate that passed are kept in ``self._validated[slot]``."""
 
         def valid(theta: np.ndarray) -> bool:
             cond_max = self.config.cond_max
-            models = list(self._models)
-            models[slot] = S2SModel.from_theta(theta)
-            m = models[slot]
+            m = S2SModel.from_theta(theta)
             if not is_controllable(m.A, m.B, cond_max):
                 return False
-            if self._p2:
-                fixed_point = np.eye(2) - models[1 - slot].A @ m.A
-            else:
-                fixed_point = np.eye(2) - m.A
-            if not is_well_conditioned(fixed_point, cond_max):
+            models, gains = list(self._models), list(self._gains)
+            models[slot] = m
+            other_A = models[1 - slot].A if self._p2 else np.eye(2)
+            if not is_well_conditioned(np.eye(2) - other_A @ m.A, cond_max):
                 return False
             try:
-                gains = [self._gain(mi) for mi in models]
+                gains[slot] = self._gain(m)
                 self._make_plans(models, gains, 1.0)
             except (ValueError, np.linalg.LinAlgError):
                 return False
+            self._validated[slot] = (theta, m, gains[slot])
             return True
 
         return valid

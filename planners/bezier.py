@@ -1,0 +1,75 @@
+"""Bezier curves on the phase ``s`` in [0, 1], with time derivatives for a given duration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from math import comb
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _validation as check
+
+
+class TrajectoryPoint(NamedTuple):
+    """Value and first/second time derivatives (floats, or arrays of matching shape)."""
+
+    pos: float | np.ndarray
+    vel: float | np.ndarray
+    acc: float | np.ndarray
+
+
+@dataclass(frozen=True)
+class Bezier:
+    """Bezier curve ``b(s) = sum_i c_i C(n, i) s^i (1 - s)^(n - i)`` of degree ``n``.
+
+    ``coeffs`` has shape (n + 1,) (scalar curve) or (n + 1, d) (curve in R^d); n >= 1.
+    Evaluation is not clipped to [0, 1].
+    """
+
+    coeffs: np.ndarray
+
+    def __post_init__(self) -> None:
+        c = np.array(self.coeffs, dtype=float)
+        if c.ndim not in (1, 2) or c.shape[0] < 2 or not np.all(np.isfinite(c)):
+            raise ValueError(f"coeffs must be a finite array of shape (n+1,) or (n+1, d) with n >= 1, got {self.coeffs!r}")
+        object.__setattr__(self, "coeffs", check.frozen(c))
+
+    @property
+    def degree(self) -> int:
+        return self.coeffs.shape[0] - 1
+
+    def derivative(self) -> "Bezier":
+        """The derivative ``db/ds`` (degree n - 1; for n = 1 a constant as a degree-1 curve)."""
+        return self._derivative
+
+    @cached_property
+    def _derivative(self) -> "Bezier":
+        n = self.degree
+        d = n * np.diff(self.coeffs, axis=0)
+        return Bezier(d if n > 1 else np.concatenate([d, d]))
+
+    @cached_property
+    def _binomials(self) -> np.ndarray:
+        n = self.degree
+        return np.array([comb(n, j) for j in range(n + 1)], dtype=float)
+
+    def __call__(self, s: float | np.ndarray) -> np.ndarray:
+        """``b(s)``: a float for a scalar curve at scalar ``s``; otherwise an array of shape
+        ``s.shape + coeffs.shape[1:]``."""
+        s_arr = np.asarray(s, dtype=float)
+        n = self.degree
+        i = np.arange(n + 1)
+        basis = self._binomials * s_arr[..., None] ** i * (1.0 - s_arr[..., None]) ** (n - i)  # (..., n+1)
+        out = np.tensordot(basis, self.coeffs, axes=([-1], [0]))
+        return out if out.ndim else float(out)
+
+    def evaluate(self, s: float | np.ndarray, duration: float = 1.0) -> TrajectoryPoint:
+        """Value and time derivatives at phase ``s = t / duration``.
+
+        ``db/dt = b'(s) / duration``, ``d2b/dt2 = b''(s) / duration^2``.
+        """
+        duration = check.positive(duration, "duration")
+        d1 = self.derivative()
+        return TrajectoryPoint(self(s), d1(s) / duration, d1.derivative()(s) / duration**2)

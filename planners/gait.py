@@ -1,0 +1,190 @@
+"""Gait timing and the desired output trajectories of a step (swing foot, COM height).
+
+Within a step the phase is ``tau = t / T_S`` (time since the start of single support over
+its duration). Every trajectory returns its value and first and second *time*
+derivatives (:class:`~planners.bezier.TrajectoryPoint`), since the task-space QP tracks
+accelerations. Outside ``[0, 1]`` the phase is clipped and the end value held with zero
+velocity and acceleration.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Optional
+
+import numpy as np
+
+from . import _validation as check
+from .bezier import Bezier, TrajectoryPoint
+from .stance import Stance
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GaitTiming:
+    """When a step ends.
+
+    Attributes:
+        t_ssp: single support duration ``T_S`` (s), > 0.
+        t_dsp: double support duration after each touchdown (s), >= 0.
+        switch_on_time: end the step at ``tau = 1``.
+        switch_on_impact: end the step on a detected impact (early touchdown).
+        min_impact_phase: impacts reported before this phase are ignored (lift-off scuffs).
+    """
+
+    t_ssp: float
+    t_dsp: float = 0.0
+    switch_on_time: bool = True
+    switch_on_impact: bool = True
+    min_impact_phase: float = 0.5
+
+    def __post_init__(self) -> None:
+        check.positive(self.t_ssp, "t_ssp")
+        check.nonnegative(self.t_dsp, "t_dsp")
+        if not (self.switch_on_time or self.switch_on_impact):
+            raise ValueError("at least one of switch_on_time and switch_on_impact must be True")
+        if not 0.0 <= check.finite(self.min_impact_phase, "min_impact_phase") <= 1.0:
+            raise ValueError(f"min_impact_phase must be in [0, 1], got {self.min_impact_phase!r}")
+
+
+class GaitClock:
+    """Stance leg and step phase of a walking gait.
+
+    Call :meth:`update` every control tick. A touchdown ends the single support phase of
+    the current stance leg; after ``t_dsp`` of double support (immediately if 0) the
+    stance switches to the other leg and a new step starts.
+    """
+
+    def __init__(self, timing: GaitTiming, stance: Stance | str = Stance.LEFT, t0: float = 0.0) -> None:
+        self.timing = timing
+        self.reset(stance, t0)
+
+    def reset(self, stance: Stance | str = Stance.LEFT, t0: float = 0.0) -> None:
+        """Start a single support phase on ``stance`` at time ``t0``."""
+        self.stance = Stance.parse(stance)
+        self.step_start = check.finite(t0, "t0")
+        self.step_count = 0
+        self.touchdown_time: Optional[float] = None
+
+    @property
+    def in_double_support(self) -> bool:
+        return self.touchdown_time is not None
+
+    def phase(self, t: float) -> float:
+        """``tau = (t - step_start) / T_S`` clipped to [0, 1] (1 during double support)."""
+        if self.in_double_support:
+            return 1.0
+        return min(max((t - self.step_start) / self.timing.t_ssp, 0.0), 1.0)
+
+    def update(self, t: float, impact: bool = False) -> Optional[Stance]:
+        """Advance to time ``t``; ``impact``: a swing-foot impact is detected now.
+
+        Returns the stance leg whose single support just ended if a touchdown happened in
+        this call (call the stepping controller's ``on_impact`` then), else None.
+        """
+        timing = self.timing
+        ended: Optional[Stance] = None
+        if not self.in_double_support:
+            tau = (t - self.step_start) / timing.t_ssp
+            if (timing.switch_on_time and tau >= 1.0) or (
+                timing.switch_on_impact and impact and tau >= timing.min_impact_phase
+            ):
+                ended = self.stance
+                self.touchdown_time = t
+                logger.debug("touchdown ending %s stance at t=%.4f (tau=%.3f)", ended.value, t, tau)
+        if self.in_double_support and t - self.touchdown_time >= timing.t_dsp:
+            self.stance = self.stance.other
+            self.step_start = t
+            self.step_count += 1
+            self.touchdown_time = None
+        return ended
+
+
+@dataclass(frozen=True)
+class StepTrajectoryConfig:
+    """Bezier shapes of the step trajectories.
+
+    Attributes:
+        z_max: vertical swing Bezier peak coefficient (m); the curve peaks at about 0.68 z_max.
+        z_neg: final swing height (m, < 0 to make sure the foot strikes).
+        horizontal_coeffs: ``b_h`` of the horizontal swing blend.
+        com_coeffs: ``b_c`` of the COM height blend.
+    """
+
+    z_max: float = 0.2
+    z_neg: float = -0.01
+    horizontal_coeffs: tuple = (0.0, 0.0, 1.0, 1.0, 1.0)
+    com_coeffs: tuple = (0.0, 0.0, 0.0, 1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        check.finite(self.z_max, "z_max")
+        check.finite(self.z_neg, "z_neg")
+
+    @property
+    def vertical_coeffs(self) -> tuple:
+        """``[0, 0, z_max/3, z_max, z_max, z_max/2, z_neg, z_neg]``."""
+        zm, zn = self.z_max, self.z_neg
+        return (0.0, 0.0, zm / 3.0, zm, zm, zm / 2.0, zn, zn)
+
+
+class StepTrajectories:
+    """Desired swing foot and COM height trajectories of one step."""
+
+    def __init__(self, config: StepTrajectoryConfig = StepTrajectoryConfig()) -> None:
+        self.config = config
+
+    @cached_property
+    def horizontal_curve(self) -> Bezier:
+        return Bezier(self.config.horizontal_coeffs)
+
+    @cached_property
+    def vertical_curve(self) -> Bezier:
+        return Bezier(self.config.vertical_coeffs)
+
+    @cached_property
+    def com_curve(self) -> Bezier:
+        return Bezier(self.config.com_coeffs)
+
+    def swing_horizontal(self, tau: float, start: float | np.ndarray, target: float | np.ndarray,
+                         duration: float) -> TrajectoryPoint:
+        """``y_sw^d = (1 - b_h(tau)) y_sw(0+) + b_h(tau) u`` and its time derivatives.
+
+        ``start``: swing foot position relative to the stance foot at the start of the step;
+        ``target``: the step size ``u``; scalars or arrays of equal shape (e.g. (2,) for x, y).
+        ``target`` is treated as constant within the tick.
+        """
+        start = np.asarray(start, dtype=float)
+        target = np.asarray(target, dtype=float)
+        if start.shape != target.shape:
+            raise ValueError(f"start and target must have the same shape, got {start.shape} and {target.shape}")
+        b = _evaluate(self.horizontal_curve, tau, duration)
+        delta = target - start
+        return _squeeze(TrajectoryPoint(start + b.pos * delta, b.vel * delta, b.acc * delta))
+
+    def swing_vertical(self, tau: float, duration: float) -> TrajectoryPoint:
+        """Swing foot height above the ground (Bezier of :attr:`StepTrajectoryConfig.vertical_coeffs`)."""
+        return _evaluate(self.vertical_curve, tau, duration)
+
+    def com_height(self, tau: float, z_start: float, z0: float, duration: float) -> TrajectoryPoint:
+        """``z^d = (1 - b_c(tau)) z(0+) + b_c(tau) z0`` and its time derivatives."""
+        z_start = check.finite(z_start, "z_start")
+        z0 = check.positive(z0, "z0")
+        b = _evaluate(self.com_curve, tau, duration)
+        delta = z0 - z_start
+        return TrajectoryPoint(z_start + b.pos * delta, b.vel * delta, b.acc * delta)
+
+
+def _evaluate(curve: Bezier, tau: float, duration: float) -> TrajectoryPoint:
+    """Curve at the clipped phase; outside [0, 1] the end value is held (zero rates)."""
+    tau = check.finite(tau, "tau")
+    if 0.0 <= tau <= 1.0:
+        return curve.evaluate(tau, duration)
+    check.positive(duration, "duration")
+    return TrajectoryPoint(curve(min(max(tau, 0.0), 1.0)), 0.0, 0.0)
+
+
+def _squeeze(point: TrajectoryPoint) -> TrajectoryPoint:
+    return TrajectoryPoint(*(float(v) if np.ndim(v) == 0 else v for v in point))
