@@ -25,7 +25,14 @@ def _load_cassie(variant: Variant) -> RobotModel:
                        leg_patterns=cassie.LEG_SCALE_PATTERNS)
 
 
-_LOADERS = {"cassie": _load_cassie}
+def _load_g1(variant: Variant) -> RobotModel:
+    from . import g1
+
+    return build_model(g1.build_description(), [g1.urdf_path()], variant, stand_free_joints=g1.STAND_FREE_JOINTS,
+                       leg_patterns=g1.LEG_SCALE_PATTERNS)
+
+
+_LOADERS = {"cassie": _load_cassie, "g1": _load_g1}
 
 
 def known_robots() -> list[str]:

@@ -1,0 +1,151 @@
+"""Unitree G1 humanoid from example-robot-data's ``g1_29dof_rev_1_0.urdf`` and meshes.
+
+Variant: the 29-DOF G1 (rev 1.0) without the dexterous hands. Of the two URDFs shipped in
+``g1_description`` it is the one fit for standing and walking control: 12 leg, 3 waist and
+14 arm joints, all motor-driven, with a rubber hand fixed to each wrist (the ``with_hand``
+variant adds 14 finger joints that do nothing for balance). nq = 36, nv = 35, nu = 29.
+
+What stepwise adds to the URDF:
+
+* massless sensor links (``imu_in_pelvis``, ``imu_in_torso``, ``d435_link``,
+  ``mid360_link``) are merged into their parent body (see :func:`sensor_frames`); the
+  0.001 kg ``pelvis_contour_link``/``logo_link`` and the head and rubber hands stay fixed
+  bodies, so the total mass is exactly the URDF's;
+* one motor per revolute joint, gear 1, torque limit = URDF ``effort`` (5 to 139 N m; the
+  ankles and waist roll/pitch keep the URDF's 35 N m, mjlab uses 2 x 25 N m);
+* armature (reflected rotor inertia) per joint from Unitree's rotor inertias and gear
+  ratios as published in mjlab (``mujocolab/mjlab``,
+  ``asset_zoo/robots/unitree_g1/g1_constants.py``): ``J = Jm (N1 N2)^2 + J1 N2^2 + J2``
+  of each two-stage planetary drive; the ankles and waist roll/pitch are driven by two
+  5020 motors through a linkage, hence twice the 5020 value. The URDF has no damping, so
+  joint damping stays 0;
+* flat feet: 4 contact points per foot at the corners of the sole, taken from the four
+  r = 5 mm collision spheres of each ``*_ankle_roll_link`` in the URDF (sphere bottoms at
+  x = -0.05 (heel, y = +-0.025) and x = 0.12 (toe, y = +-0.03), z = -0.035 in the ankle
+  roll frame). The ankle-roll mesh agrees: its lowest vertices lie at z = -0.0354 over
+  x in [-0.066, 0.142], y in [-0.038, 0.038], so the points sit 1-2 cm inside the sole
+  outline. Only these spheres touch the floor; the URDF collision meshes are dropped and
+  its primitive shells (the four shoulder cylinders) are kept;
+* a standing keyframe with slightly bent knees (hip pitch -0.2, knee 0.4) and relaxed arms
+  (mjlab's "knees bent" arm pose); the ankle pitch angles and the base height are solved so
+  that all 8 sole points are on the floor.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .description import Actuator, ContactPoint, RobotDescription
+from .urdf_reader import UrdfModel, massless_frames, read_urdf, to_description
+
+SIDES = ("left", "right")
+URDF_NAME = "g1_29dof_rev_1_0.urdf"
+
+
+def _two_stage_planetary(rotors: tuple[float, float, float], gears: tuple[float, float]) -> float:
+    """Reflected inertia (kg m^2) at the output of a two-stage planetary gearbox."""
+    (jm, j1, j2), (n1, n2) = rotors, gears
+    return jm * (n1 * n2) ** 2 + j1 * n2**2 + j2
+
+
+#: Reflected inertia of the G1 drive units (Unitree rotor inertias, kg m^2, and stage ratios).
+ARMATURE_5020 = _two_stage_planetary((0.139e-4, 0.017e-4, 0.169e-4), (1 + 46 / 18, 1 + 56 / 16))
+ARMATURE_7520_14 = _two_stage_planetary((0.489e-4, 0.098e-4, 0.533e-4), (4.5, 1 + 48 / 22))
+ARMATURE_7520_22 = _two_stage_planetary((0.489e-4, 0.109e-4, 0.738e-4), (4.5, 5.0))
+ARMATURE_4010 = _two_stage_planetary((0.068e-4, 0.0, 0.0), (5.0, 5.0))
+
+#: Joint-name suffix -> armature (kg m^2).
+ARMATURE = {
+    "hip_pitch_joint": ARMATURE_7520_14,
+    "hip_roll_joint": ARMATURE_7520_22,
+    "hip_yaw_joint": ARMATURE_7520_14,
+    "knee_joint": ARMATURE_7520_22,
+    "ankle_pitch_joint": 2 * ARMATURE_5020,
+    "ankle_roll_joint": 2 * ARMATURE_5020,
+    "waist_yaw_joint": ARMATURE_7520_14,
+    "waist_roll_joint": 2 * ARMATURE_5020,
+    "waist_pitch_joint": 2 * ARMATURE_5020,
+    "shoulder_pitch_joint": ARMATURE_5020,
+    "shoulder_roll_joint": ARMATURE_5020,
+    "shoulder_yaw_joint": ARMATURE_5020,
+    "elbow_joint": ARMATURE_5020,
+    "wrist_roll_joint": ARMATURE_5020,
+    "wrist_pitch_joint": ARMATURE_4010,
+    "wrist_yaw_joint": ARMATURE_4010,
+}
+
+#: Standing pose before the stance solve (rad); the ankle pitch is solved (sole flat).
+STAND_ANGLES = {
+    "left_hip_pitch_joint": -0.2, "right_hip_pitch_joint": -0.2,
+    "left_knee_joint": 0.4, "right_knee_joint": 0.4,
+    "left_ankle_pitch_joint": -0.2, "right_ankle_pitch_joint": -0.2,
+    "left_shoulder_pitch_joint": 0.2, "right_shoulder_pitch_joint": 0.2,
+    "left_shoulder_roll_joint": 0.2, "right_shoulder_roll_joint": -0.2,
+    "left_elbow_joint": 0.6, "right_elbow_joint": 0.6,
+}
+STAND_HEIGHT = 0.76
+STAND_FREE_JOINTS = ["left_ankle_pitch_joint", "right_ankle_pitch_joint"]
+#: Leg links scaled by ``leg_mass_scale``: everything from the hip pitch link down.
+LEG_SCALE_PATTERNS = ("*_hip_*_link", "*_knee_link", "*_ankle_*_link")
+
+
+def description_dir() -> str:
+    """Folder ``g1_description`` of the installed example-robot-data."""
+    from ._erd import erd_robot_dir
+
+    return erd_robot_dir("g1_description")
+
+
+def urdf_path() -> str:
+    return os.path.join(description_dir(), "urdf", URDF_NAME)
+
+
+def read_source() -> UrdfModel:
+    """The parsed G1 URDF (visual meshes resolved in ``g1_description/meshes``)."""
+    return read_urdf(urdf_path(), os.path.join(description_dir(), "meshes"))
+
+
+def sensor_frames() -> dict[str, tuple[str, np.ndarray]]:
+    """Massless URDF frames (IMUs, cameras): name -> (body, placement (4, 4) in that body)."""
+    return massless_frames(read_source())
+
+
+def _foot_contacts(desc: RobotDescription, side: str) -> list[ContactPoint]:
+    """The four sole corners of a foot, from the URDF collision spheres of its ankle roll link."""
+    foot = desc.body(f"{side}_ankle_roll_link")
+    spheres = [g for g in foot.collisions if g.kind == "sphere"]
+    if len(spheres) != 4:
+        raise ValueError(f"{foot.name}: expected 4 sole spheres in the URDF, found {len(spheres)}")
+    up = np.array([0.0, 0.0, 1.0])
+    out = []
+    for g in spheres:
+        centre, radius = g.placement[:3, 3], float(g.size[0])
+        end = "toe" if centre[0] > 0 else "heel"
+        lateral = "out" if (centre[1] > 0) == (side == "left") else "in"
+        out.append(ContactPoint(f"{side}_{end}_{lateral}", foot.name, centre - radius * up, up, radius, foot=side))
+    if len({c.name for c in out}) != 4:
+        raise ValueError(f"{foot.name}: the sole spheres are not at four distinct corners")
+    foot.collisions = [g for g in foot.collisions if g.kind != "sphere"]
+    return sorted(out, key=lambda c: c.name)
+
+
+def build_description() -> RobotDescription:
+    """The G1 :class:`RobotDescription` (ankle pitch and height not yet solved)."""
+    urdf = read_source()
+    desc = to_description(urdf, "pelvis")
+    desc.name = "g1"
+    for joint in desc.joints:
+        suffix = next((s for s in ARMATURE if joint.name.endswith(s)), None)
+        effort = urdf.joints[joint.name].effort
+        if suffix is None or not effort:
+            raise ValueError(f"G1 joint {joint.name!r}: no armature or effort limit known")
+        joint.armature = ARMATURE[suffix]
+        desc.actuators.append(Actuator(joint.name.removesuffix("_joint"), joint.name, 1.0, effort))
+    for side in SIDES:
+        desc.contacts += _foot_contacts(desc, side)
+    desc.keyframe = dict(STAND_ANGLES)
+    desc.base_pose = np.array([0.0, 0.0, STAND_HEIGHT, 0.0, 0.0, 0.0, 1.0])
+    desc.validate()
+    return desc
