@@ -131,7 +131,8 @@ class ParameterEstimator(ABC):
         if self._clip is not None and np.any(np.abs(e) > self._clip):
             self.n_clipped += 1
             e = np.clip(e, -self._clip, self._clip)
-        candidate, pending = self._propose(phi, e)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            candidate, pending = self._propose(phi, e)
         if not np.all(np.isfinite(candidate)) or (self.validator is not None and not self.validator(candidate)):
             self.n_refused += 1
             logger.debug("estimator update refused (%d so far); keeping the previous estimate", self.n_refused)
