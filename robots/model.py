@@ -97,7 +97,10 @@ class RobotModel:
 
     @property
     def feet(self) -> dict[str, list[str]]:
-        """Foot name -> names of its contact-point frames (e.g. ``{"left": ["left-toe", "left-heel"]}``)."""
+        """Foot name -> names of its contact-point frames (e.g. ``{"left": ["left-toe", "left-heel"]}``).
+
+        Each foot also has a frame ``<foot>-sole`` at the mean of its contact points.
+        """
         out: dict[str, list[str]] = {}
         for c in self.contacts:
             out.setdefault(c.foot, []).append(c.name)
@@ -245,6 +248,11 @@ def add_frames(model: pin.Model, desc: RobotDescription) -> None:
         add(f"{lc.name}-b", lc.body2, lc.point2)
     for c in desc.contacts:
         add(c.name, c.body, c.point)
+    feet: dict[str, list[ContactPoint]] = {}
+    for c in desc.contacts:
+        feet.setdefault(c.foot, []).append(c)
+    for foot, points in feet.items():  # sole centre: mean of the foot's contact points
+        add(f"{foot}-sole", points[0].body, np.mean([p.point for p in points], axis=0))
 
 
 def loop_constraint_models(model: pin.Model, desc: RobotDescription) -> list:

@@ -1,0 +1,139 @@
+"""Contacts of the task-space QP: point contacts and line feet, with friction pyramids.
+
+A contact contributes ``dim`` force variables ``f`` (forces along world directions ``D``
+(dim, 3) per point, normal last) and, while active, the no-slip equality
+
+    J_c vdot + Jdot_c v = -Kd J_c v        (J_c = D J_point)
+
+and the inequalities ``F f <= 0`` (friction pyramid) and ``f_n >= f_min``. While inactive
+(swing), its forces are zero. The floor normal may be tilted (slopes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kinematics import KinematicsCache
+
+
+def _tangents(normal: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tangents (t1 along ``heading`` projected on the plane, t2 = n x t1)."""
+    t1 = heading - (heading @ normal) * normal
+    norm = np.linalg.norm(t1)
+    t1 = np.array([1.0, 0.0, 0.0]) - normal[0] * normal if norm < 1e-9 else t1 / norm
+    t1 /= np.linalg.norm(t1)
+    return t1, np.cross(normal, t1)
+
+
+class Contact:
+    """Base class of contacts (see the module docstring)."""
+
+    dim: int = 0
+    n_friction: int = 0
+
+    def __init__(self, name: str, mu: float, kd: float, normal: np.ndarray | None = None,
+                 f_min: float = 0.0, f_max: float = 2000.0) -> None:
+        if mu <= 0:
+            raise ValueError(f"contact {name!r}: friction coefficient must be > 0, got {mu}")
+        self.name = name
+        self.mu = mu
+        self.kd = kd
+        self.normal = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, float) / np.linalg.norm(normal)
+        self.f_min, self.f_max = f_min, f_max
+        self.active = True
+
+    def update(self, cache: KinematicsCache) -> None:
+        """Recompute directions, Jacobian ``self.J`` (dim, nv) and drift ``self.drift`` (dim,)."""
+        raise NotImplementedError
+
+    def friction_matrix(self) -> np.ndarray:
+        """(n_friction, dim) with ``F f <= 0`` inside the (inner) friction pyramid."""
+        raise NotImplementedError
+
+    def normal_rows(self) -> np.ndarray:
+        """Indices (within the contact's ``dim`` forces) of the normal components."""
+        raise NotImplementedError
+
+    def world_forces(self) -> list[np.ndarray]:
+        """Per contact point: (dim_i, 3) direction rows, to map solved f to world forces."""
+        raise NotImplementedError
+
+
+class PointContact(Contact):
+    """A point (frame origin) that cannot slip: 3 rows, [t1, t2, n]."""
+
+    dim = 3
+    n_friction = 4
+
+    def __init__(self, frame: str, mu: float = 0.8, kd: float = 0.0, normal=None, name: str | None = None,
+                 **kw) -> None:
+        super().__init__(name or frame, mu, kd, normal, **kw)
+        self.frame = frame
+        self._fid: int | None = None
+        self.D = np.eye(3)
+
+    def update(self, cache):
+        if self._fid is None:
+            self._fid = cache.frame_id(self.frame)
+        t1, t2 = _tangents(self.normal, np.array([1.0, 0.0, 0.0]))
+        self.D = np.vstack([t1, t2, self.normal])
+        self.J = self.D @ cache.jacobian(self._fid)[:3]
+        self.drift = self.D @ cache.drift(self._fid).linear
+
+    def friction_matrix(self):
+        mu = self.mu / np.sqrt(2.0)  # inner pyramid of the cone
+        return np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+
+    def normal_rows(self):
+        return np.array([2])
+
+    def world_forces(self):
+        return [self.D]
+
+
+class LineContact(Contact):
+    """A line foot touching at a front and a back point (e.g. Cassie's toe and heel).
+
+    Rows: front point [t_line, t_perp, n] and back point [t_perp, n] (5). The back point's
+    force along the line is left out: for a rigid foot it duplicates the front's (6 rows of
+    two 3-D points have rank 5). Force components: ``[fl, fp, fn_front, fp_back, fn_back]``.
+    """
+
+    dim = 5
+    n_friction = 6
+
+    def __init__(self, front: str, back: str, mu: float = 0.8, kd: float = 0.0, normal=None,
+                 name: str | None = None, **kw) -> None:
+        super().__init__(name or f"{front}+{back}", mu, kd, normal, **kw)
+        self.front, self.back = front, back
+        self._ids: tuple[int, int] | None = None
+        self.D_front = np.eye(3)
+        self.D_back = np.eye(3)[1:]
+
+    def update(self, cache):
+        if self._ids is None:
+            self._ids = (cache.frame_id(self.front), cache.frame_id(self.back))
+        f, b = self._ids
+        line = cache.placement(f).translation - cache.placement(b).translation
+        t_line, t_perp = _tangents(self.normal, line)
+        self.D_front = np.vstack([t_line, t_perp, self.normal])
+        self.D_back = np.vstack([t_perp, self.normal])
+        self.J = np.vstack([self.D_front @ cache.jacobian(f)[:3], self.D_back @ cache.jacobian(b)[:3]])
+        self.drift = np.concatenate([self.D_front @ cache.drift(f).linear, self.D_back @ cache.drift(b).linear])
+
+    def friction_matrix(self):
+        mu = self.mu / np.sqrt(2.0)
+        F = np.zeros((6, 5))
+        F[0, [0, 2]] = [1, -mu]
+        F[1, [0, 2]] = [-1, -mu]
+        F[2, [1, 2]] = [1, -mu]
+        F[3, [1, 2]] = [-1, -mu]
+        F[4, [3, 4]] = [1, -mu]
+        F[5, [3, 4]] = [-1, -mu]
+        return F
+
+    def normal_rows(self):
+        return np.array([2, 4])
+
+    def world_forces(self):
+        return [self.D_front, self.D_back]

@@ -1,0 +1,133 @@
+"""A whole-body controller assembled from a robot model: tasks, contacts, loops, QP.
+
+Nothing here is specific to one robot: the :class:`robots.RobotModel` supplies the names
+(actuators, springs, loops, feet and their contact points, base frame). Feet with two
+contact points become line contacts (front point first), feet with one point become point
+contacts.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robots import RobotModel
+
+from .constraints import JointLock, LoopClosure
+from .contacts import Contact, LineContact, PointContact
+from .kinematics import KinematicsCache
+from .qp import QPResult, QPWeights, TaskSpaceQP
+from .tasks import ComTask, FrameOrientationTask, FramePositionTask, JointTask
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Gains:
+    kp: float | tuple
+    kd: float | tuple
+    weight: float | tuple = 1.0
+
+
+@dataclass
+class WbcConfig:
+    """Gains and weights of the whole-body controller (SI units, per task)."""
+
+    # Modest COM/base gains: the controller holds the springs rigid, so stiffer gains
+    # excite the leg-spring mode (~10 Hz on Cassie) and the stance oscillates.
+    com: Gains = field(default_factory=lambda: Gains(40.0, 8.0, 10.0))
+    base_orientation: Gains = field(default_factory=lambda: Gains(60.0, 10.0, 5.0))
+    swing_foot: Gains = field(default_factory=lambda: Gains(400.0, 40.0, 10.0))
+    swing_foot_orientation: Gains = field(default_factory=lambda: Gains(200.0, 20.0, (0.05, 1.0, 0.05)))
+    posture: Gains = field(default_factory=lambda: Gains(50.0, 10.0, 0.01))
+    mu: float = 0.8
+    contact_kd: float = 0.0
+    loop_kp: float = 400.0
+    loop_kd: float = 40.0
+    spring_kd: float = 0.0
+    rigid_springs: bool = True
+    weights: QPWeights = field(default_factory=QPWeights)
+
+
+class WholeBodyController:
+    """TSC-QP controller of one robot. Call :meth:`compute` once per control tick.
+
+    Attributes:
+        cache: the tick's Pinocchio terms.
+        qp: the :class:`~wbc.qp.TaskSpaceQP`.
+        com, base_orientation, posture: tasks (references set by the caller).
+        swing_position, swing_orientation: per-foot tasks, active only while that foot swings.
+    """
+
+    def __init__(self, robot: RobotModel, config: WbcConfig | None = None) -> None:
+        self.robot = robot
+        self.config = cfg = config or WbcConfig()
+        model = robot.model
+        self.cache = KinematicsCache(model)
+        self.cache.update(robot.q_stand, np.zeros(model.nv))
+        constraints = [LoopClosure(lc.name, f"{lc.name}-a", f"{lc.name}-b", cfg.loop_kp, cfg.loop_kd)
+                       .with_basis_from(self.cache) for lc in robot.loops]
+        if cfg.rigid_springs and robot.spring_joints:
+            constraints.append(JointLock(model, robot.spring_joints, kd=cfg.spring_kd, name="springs"))
+        self.contacts: dict[str, Contact] = {}
+        for foot, points in robot.feet.items():
+            if len(points) == 2:
+                self.contacts[foot] = LineContact(points[0], points[1], cfg.mu, cfg.contact_kd, name=foot)
+            elif len(points) == 1:
+                self.contacts[foot] = PointContact(points[0], cfg.mu, cfg.contact_kd, name=foot)
+            else:
+                raise ValueError(f"foot {foot!r} has {len(points)} contact points; supported: 1 or 2")
+        self.com = ComTask(cfg.com.kp, cfg.com.kd, cfg.com.weight)
+        self.base_orientation = FrameOrientationTask(robot.base_frame, cfg.base_orientation.kp,
+                                                     cfg.base_orientation.kd, cfg.base_orientation.weight,
+                                                     name="base-orientation")
+        self.posture = JointTask(model, robot.actuated_joints, cfg.posture.kp, cfg.posture.kd, cfg.posture.weight)
+        self.swing_position = {f: FramePositionTask(f"{f}-sole", cfg.swing_foot.kp, cfg.swing_foot.kd,
+                                                    cfg.swing_foot.weight, name=f"{f}-swing")
+                               for f in robot.feet}
+        body_of = {c.foot: c.body for c in robot.contacts}
+        self.swing_orientation = {f: FrameOrientationTask(body_of[f], cfg.swing_foot_orientation.kp,
+                                                          cfg.swing_foot_orientation.kd,
+                                                          cfg.swing_foot_orientation.weight,
+                                                          name=f"{f}-swing-orientation")
+                                  for f in robot.feet}
+        tasks = [self.com, self.base_orientation, self.posture, *self.swing_position.values(),
+                 *self.swing_orientation.values()]
+        self.qp = TaskSpaceQP(model.nv, robot.actuated_v_indices, robot.torque_limit, tasks,
+                              list(self.contacts.values()), constraints, damping=model.damping.copy(),
+                              weights=cfg.weights)
+        self.reset_references(robot.q_stand)
+        self.set_stance(set(robot.feet))
+        self.timings: dict[str, float] = {}
+
+    def reset_references(self, q: np.ndarray) -> None:
+        """Hold the pose q: COM, base orientation and posture references from q (nq,)."""
+        self.cache.update(q, np.zeros(self.robot.model.nv))
+        self.com.set_reference(self.cache.com.copy(), np.zeros(3), np.zeros(3))
+        fid = self.cache.frame_id(self.robot.base_frame)
+        self.base_orientation.set_reference(self.cache.placement(fid).rotation.copy(), np.zeros(3), np.zeros(3))
+        self.posture.set_reference(q[self.posture.iq].copy())
+        self.qp.tau_prev[:] = 0.0
+
+    def set_stance(self, stance: set[str]) -> None:
+        """Feet in contact; the others get their swing tasks."""
+        unknown = stance - set(self.contacts)
+        if unknown:
+            raise ValueError(f"unknown feet {sorted(unknown)}; feet: {sorted(self.contacts)}")
+        for foot, c in self.contacts.items():
+            c.active = foot in stance
+            self.swing_position[foot].active = foot not in stance
+            self.swing_orientation[foot].active = foot not in stance
+
+    def compute(self, q: np.ndarray, v: np.ndarray) -> QPResult:
+        """Torques (nu,) for the state ``q`` (nq,), ``v`` (nv,) (in the result, with forces)."""
+        t0 = time.perf_counter()
+        self.cache.update(q, v)
+        t1 = time.perf_counter()
+        res = self.qp.solve(self.cache)
+        res.timings["pinocchio"] = t1 - t0
+        self.timings = res.timings
+        return res
