@@ -159,7 +159,7 @@ class SteppingController(ABC):
         self._models = [nominal] * self._n_slots
         self._gains = [self._gain(nominal)] * self._n_slots
         self._estimators: list[ParameterEstimator] = []
-        self._validated: list[Optional[tuple[np.ndarray, S2SModel, np.ndarray]]] = [None] * self._n_slots
+        self._validated: list[Optional[tuple]] = [None] * self._n_slots
         if self.adaptive:
             theta0 = nominal.theta(self.with_output)
             self._estimators = [make_estimator(theta0, self.config.estimator, self._validator(i))
@@ -215,9 +215,7 @@ class SteppingController(ABC):
                 z = np.array([x_pre[0], x_pre[1], y_prev]) if self.with_output else x_pre
                 self.last_prediction_error = z - self._models[prev_slot].theta(self.with_output).T @ phi
                 if self.adaptive and self._estimators[prev_slot].update(phi, z):
-                    theta, model, gain = self._validated[prev_slot]
-                    assert np.array_equal(theta, self._estimators[prev_slot].theta)
-                    self._set_model(prev_slot, model, gain)
+                    self._adopt_validated(prev_slot)
         self._prev = (x_pre, u_cmd, y, slot)
 
     # --- introspection ------------------------------------------------------------------
@@ -266,15 +264,14 @@ class SteppingController(ABC):
             return lqr_gain(model.A, model.B, self._Q, self.config.lqr_R)
         return deadbeat_gain(model.A, model.B)
 
-    def _set_model(self, slot: int, model: S2SModel, gain: np.ndarray) -> None:
-        self._models[slot] = model
-        self._gains[slot] = gain
-        self._version += 1
-
     def _validator(self, slot: int):
-        """Validity check of a candidate Theta for ``slot`` (refuses updates that break the
-        controller: (A, B) uncontrollable, no fixed point, no gain or feedforward). The model
-        and gain of the last candidate that passed are kept in ``self._validated[slot]``."""
+        """Validity check of a candidate Theta for ``slot``: refuses updates that break the
+        controller ((A, B) uncontrollable, no fixed point, no gain or feedforward).
+
+        What it derives for a candidate that passes (model, gain, plans at the last
+        requested speed; feasibility does not depend on the speed) is kept in
+        ``self._validated[slot]`` and adopted by :meth:`_adopt_validated`.
+        """
 
         def valid(theta: np.ndarray) -> bool:
             cond_max = self.config.cond_max
@@ -286,15 +283,25 @@ class SteppingController(ABC):
             other_A = models[1 - slot].A if self._p2 else np.eye(2)
             if not is_well_conditioned(np.eye(2) - other_A @ m.A, cond_max):
                 return False
+            v_des = 0.0 if self._plan_cache is None else self._plan_cache[0]
             try:
                 gains[slot] = self._gain(m)
-                self._make_plans(models, gains, 1.0)
+                plans = self._make_plans(models, gains, v_des)
             except (ValueError, np.linalg.LinAlgError):
                 return False
-            self._validated[slot] = (theta, m, gains[slot])
+            self._validated[slot] = (theta, m, gains[slot], v_des, plans)
             return True
 
         return valid
+
+    def _adopt_validated(self, slot: int) -> None:
+        """Switch to the estimate just accepted by the estimator of ``slot``."""
+        theta, model, gain, v_des, plans = self._validated[slot]
+        assert np.array_equal(theta, self._estimators[slot].theta)
+        self._models[slot] = model
+        self._gains[slot] = gain
+        self._version += 1
+        self._plan_cache = (v_des, self._version, plans)
 
     def _plan(self, v_des: float) -> list[LegPlan]:
         cache = self._plan_cache

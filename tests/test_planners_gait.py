@@ -60,7 +60,8 @@ def test_swing_vertical_trajectory():
     assert traj.swing_vertical(1.0, T).pos == pytest.approx(-0.01)
     assert traj.swing_vertical(0.0, T).vel == pytest.approx(0.0, abs=1e-12)
     taus = np.linspace(0, 1, 10001)
-    z = np.array([traj.swing_vertical(s, T).pos for s in taus])
+    z = traj.vertical_curve(taus)
+    assert z[1234] == pytest.approx(traj.swing_vertical(taus[1234], T).pos)
     assert z.max() == pytest.approx(0.136, abs=0.001)  # true peak about 0.136 m ...
     assert taus[z.argmax()] == pytest.approx(0.51, abs=0.01)  # ... at tau = 0.51
     finite_difference_check(lambda s: traj.swing_vertical(s, T), TAUS, T)
