@@ -20,7 +20,7 @@ class TrajectoryPoint(NamedTuple):
     acc: float | np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare by identity
 class Bezier:
     """Bezier curve ``b(s) = sum_i c_i C(n, i) s^i (1 - s)^(n - i)`` of degree ``n``.
 

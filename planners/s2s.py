@@ -31,7 +31,7 @@ _E2 = np.array([0.0, 1.0])
 DEFAULT_COND_MAX = 1e8
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare by identity
 class S2SModel:
     """Linear S2S model ``x+ = A x + B u + C`` with actual step ``y = D x + E u + F``.
 

@@ -172,16 +172,17 @@ class SteppingController(ABC):
         self.last_step: Optional[float] = None
 
     # --- control ------------------------------------------------------------------------
-    def step_size(self, x: np.ndarray, stance: Stance | str = Stance.LEFT, v_des: float = 0.0) -> float:
+    def step_size(self, x: np.ndarray, stance: Stance | str | None = None, v_des: float = 0.0) -> float:
         """Step size ``u`` (m) for the pre-impact state ``x (2,)`` of the current step.
 
         Args:
             x: (predicted) pre-impact state ``[p, v]`` at the end of this stance.
-            stance: current stance leg (selects the model for P2; ignored for P1).
+            stance: current stance leg; required for P2 (selects the model and the side of
+                the lateral limits), ignored for P1.
             v_des: desired mean velocity of the axis (m/s).
         """
         x = check.array(x, (2,), "x")
-        stance = Stance.parse(stance)
+        stance = self._stance(stance)
         slot = self._slot(stance)
         plan = self._plan(check.finite(v_des, "v_des"))[slot]
         u = self._command(slot, x, plan)
@@ -193,19 +194,19 @@ class SteppingController(ABC):
         return u
 
     def on_impact(self, x_pre: np.ndarray, u_cmd: float, u_actual: Optional[float] = None,
-                  stance: Stance | str = Stance.LEFT) -> None:
+                  stance: Stance | str | None = None) -> None:
         """Record a touchdown and learn from the previous step.
 
         Args:
             x_pre: measured pre-impact state ``x_k (2,)`` at the end of this stance.
             u_cmd: step size commanded for this touchdown (the last :meth:`step_size`).
             u_actual: step size actually realised (measured after touchdown); default ``u_cmd``.
-            stance: the stance leg of the step that just ended.
+            stance: the stance leg of the step that just ended (required for P2).
         """
         x_pre = check.array(x_pre, (2,), "x_pre")
         u_cmd = check.finite(u_cmd, "u_cmd")
         y = u_cmd if u_actual is None else check.finite(u_actual, "u_actual")
-        slot = self._slot(Stance.parse(stance))
+        slot = self._slot(self._stance(stance))
         if self._prev is not None:
             x_prev, u_prev, y_prev, prev_slot = self._prev
             if self._p2 and prev_slot == slot:
@@ -221,15 +222,15 @@ class SteppingController(ABC):
     # --- introspection ------------------------------------------------------------------
     def model(self, stance: Stance | str = Stance.LEFT) -> S2SModel:
         """Current model used from ``stance`` (A, B, C and D, E, F)."""
-        return self._models[self._slot(Stance.parse(stance))]
+        return self._models[self._slot(self._stance(stance))]
 
     def gain(self, stance: Stance | str = Stance.LEFT) -> np.ndarray:
         """Current feedback gain ``K (2,)`` for ``stance``."""
-        return self._gains[self._slot(Stance.parse(stance))].copy()
+        return self._gains[self._slot(self._stance(stance))].copy()
 
     def plan(self, v_des: float, stance: Stance | str = Stance.LEFT) -> LegPlan:
         """Target pre-impact state, desired step and feedforward for ``stance`` at ``v_des``."""
-        return self._plan(check.finite(v_des, "v_des"))[self._slot(Stance.parse(stance))]
+        return self._plan(check.finite(v_des, "v_des"))[self._slot(self._stance(stance))]
 
     def target(self, v_des: float, stance: Stance | str = Stance.LEFT) -> np.ndarray:
         """Target pre-impact state ``x* (2,)`` for ``stance`` at ``v_des``."""
@@ -256,7 +257,14 @@ class SteppingController(ABC):
         return sum(e.n_refused for e in self._estimators)
 
     # --- internals ----------------------------------------------------------------------
-    def _slot(self, stance: Stance) -> int:
+    def _stance(self, stance: Stance | str | None) -> Optional[Stance]:
+        if stance is None:
+            if self._p2:
+                raise ValueError("stance is required with a P2 orbit, got None")
+            return None
+        return Stance.parse(stance)
+
+    def _slot(self, stance: Optional[Stance]) -> int:
         return int(self._p2 and stance is Stance.RIGHT)
 
     def _gain(self, model: S2SModel) -> np.ndarray:
@@ -429,9 +437,10 @@ class Stepping3D:
         return (self.sagittal.step_size(x_sagittal, stance, vx),
                 self.lateral.step_size(x_lateral, stance, vy))
 
-    def on_impact(self, x_sagittal: np.ndarray, x_lateral: np.ndarray, stance: Stance | str,
-                  u_cmd: tuple[float, float], u_actual: Optional[tuple[float, float]] = None) -> None:
-        """Touchdown of the step that ended ``stance``: commanded and actual ``(u_x, u_y)``."""
+    def on_impact(self, x_sagittal: np.ndarray, x_lateral: np.ndarray, u_cmd: tuple[float, float],
+                  u_actual: Optional[tuple[float, float]], stance: Stance | str) -> None:
+        """Touchdown ending ``stance``: pre-impact states, commanded and actual ``(u_x, u_y)``
+        (``u_actual`` None: as commanded)."""
         ux, uy = _pair(u_cmd, "u_cmd")
         ax, ay = (None, None) if u_actual is None else _pair(u_actual, "u_actual")
         self.sagittal.on_impact(x_sagittal, ux, ax, stance)

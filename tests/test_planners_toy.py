@@ -400,7 +400,7 @@ def test_stepping_3d_pair(name):
     ux_hist, uy_hist = [], []
     for _ in range(200):
         ux, uy = stepper.step_size(xs, xl, stance, (0.5, 0.1))
-        stepper.on_impact(xs, xl, stance, (ux, uy))
+        stepper.on_impact(xs, xl, (ux, uy), None, stance)
         xs, xl = sag_truth.next_state(xs, ux), lat_truth[stance].next_state(xl, uy)
         ux_hist.append(ux), uy_hist.append(uy)
         stance = stance.other

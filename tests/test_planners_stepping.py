@@ -1,0 +1,114 @@
+"""The stepping-controller interface: factory, per-tick use, introspection, P2 bookkeeping."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from planners import (
+    CONTROLLER_NAMES,
+    HLIPModel,
+    S2SModel,
+    Stance,
+    SteppingConfig,
+    SteppingController,
+    make_stepping_controller,
+)
+
+SAG = HLIPModel(0.75, 0.3)
+TOY = S2SModel(SAG.A * np.array([[1.2, 0.8], [1.2, 0.8]]), 0.8 * SAG.B, [0.02, 0.1])
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_factory_builds_each_controller(name):
+    ctrl = make_stepping_controller(name, SteppingConfig(SAG))
+    assert isinstance(ctrl, SteppingController) and ctrl.name == name
+    # before any learning every controller is the H-LIP controller
+    x = np.array([0.05, 0.45])
+    orbit = SAG.p1_orbit(0.5)
+    expected = orbit.u + SAG.deadbeat_gain() @ (x - orbit.x)
+    assert ctrl.step_size(x, v_des=0.5) == pytest.approx(expected, abs=1e-12)
+    np.testing.assert_allclose(ctrl.target(0.5), orbit.x, atol=1e-12)
+    np.testing.assert_allclose(ctrl.last_target, orbit.x, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_step_size_every_tick_with_predicted_state(name):
+    """Within a step of the (H-LIP) plant the predicted pre-impact state is constant, so the
+    step command computed every tick is constant too, and calling it has no side effects."""
+    ctrl = make_stepping_controller(name, SteppingConfig(SAG))
+    x_plus = np.array([-0.07, 0.5])
+    commands = []
+    for t in np.linspace(0.0, SAG.t_ssp, 301):
+        x_t = SAG.ssp_transition(t) @ x_plus
+        commands.append(ctrl.step_size(SAG.predict_pre_impact(x_t, t), "left", 0.5))
+    assert np.ptp(commands) < 1e-12
+    assert ctrl.n_updates == 0 and ctrl.last_prediction_error is None
+
+
+@pytest.mark.parametrize("name", ["adaptive-state", "adaptive-output"])
+def test_lqr_gain_variant_converges(name):
+    ctrl = make_stepping_controller(name, SteppingConfig(SAG, gain="lqr"))
+    x = np.zeros(2)
+    for _ in range(200):
+        u = ctrl.step_size(x, v_des=0.5)
+        ctrl.on_impact(x, u)
+        x = TOY.next_state(x, u)
+    assert u / SAG.period == pytest.approx(0.5, abs=1e-4)
+    A, B, K = ctrl.model().A, ctrl.model().B, ctrl.gain()
+    assert max(abs(np.linalg.eigvals(A + np.outer(B, K)))) > 1e-3  # not deadbeat
+
+
+def test_introspection_after_learning():
+    ctrl = make_stepping_controller("adaptive-output", SteppingConfig(SAG))
+    truth = S2SModel(TOY.A, TOY.B, TOY.C, D=[0.1, 0.02], E=0.85, F=-0.02)
+    x = np.zeros(2)
+    for _ in range(100):
+        u = ctrl.step_size(x, v_des=0.5)
+        y = truth.actual_step(x, u)
+        ctrl.on_impact(x, u, y)
+        x = truth.next_state(x, y)
+    model = ctrl.model()
+    assert model.theta(with_output=True).shape == (4, 3)
+    assert ctrl.last_prediction_error.shape == (3,)
+    assert ctrl.n_updates == 99 and ctrl.n_refused == 0
+    plan = ctrl.plan(0.5)
+    assert plan.u_ref == pytest.approx(0.15)
+    # the target is the closed-loop equilibrium of the learned model, realised by the plant
+    np.testing.assert_allclose(plan.x_target, x, atol=1e-6)
+    k_f, b_f = ctrl.feedforward(0.5)
+    assert ctrl.step_size(x, v_des=0.5) == pytest.approx(ctrl.gain() @ x + k_f * 0.15 + b_f)
+    ctrl.reset()
+    assert ctrl.n_updates == 0 and ctrl.model() is SAG.model
+
+
+def test_p2_requires_stance_and_uses_its_side():
+    lat = HLIPModel(0.65, 0.4)
+    ctrl = make_stepping_controller("hlip", SteppingConfig(lat, orbit="P2", step_width=0.3))
+    with pytest.raises(ValueError, match="stance is required"):
+        ctrl.step_size(np.zeros(2), v_des=0.0)
+    orbit = lat.p2_orbit(0.2, 0.3)
+    assert ctrl.step_size(orbit.x_left, "left", 0.2) == pytest.approx(orbit.u_left)
+    assert ctrl.step_size(orbit.x_right, Stance.RIGHT, 0.2) == pytest.approx(orbit.u_right)
+    np.testing.assert_allclose(ctrl.target(0.2, "right"), orbit.x_right, atol=1e-12)
+
+
+def test_p2_non_alternating_touchdown_is_not_learned(caplog):
+    lat = HLIPModel(0.65, 0.4)
+    ctrl = make_stepping_controller("adaptive-state", SteppingConfig(lat, orbit="P2"))
+    orbit = lat.p2_orbit(0.0, 0.3)
+    ctrl.on_impact(orbit.x_left, orbit.u_left, None, "left")
+    with caplog.at_level(logging.WARNING, logger="planners.stepping"):
+        ctrl.on_impact(orbit.x_left, orbit.u_left, None, "left")
+    assert "did not alternate" in caplog.text
+    assert sum(e.n_samples for e in ctrl.estimators) == 0
+    ctrl.on_impact(orbit.x_right, orbit.u_right, None, "right")
+    left, right = ctrl.estimators
+    assert (left.n_samples, right.n_samples) == (1, 0)  # the left model learns the left step
+
+
+def test_step_limits_applied_and_optional():
+    ctrl = make_stepping_controller("hlip", SteppingConfig(SAG))
+    assert ctrl.step_size(np.array([0.0, 5.0]), v_des=0.0) == 1.0
+    free = make_stepping_controller("hlip", SteppingConfig(SAG, limits=None))
+    assert free.step_size(np.array([0.0, 5.0]), v_des=0.0) > 1.0
