@@ -87,6 +87,11 @@ class S2SModel:
         """``D x + E u + F``."""
         return float(self.D @ x + self.E * u + self.F)
 
+    def closed_loop(self, K: np.ndarray) -> "S2SModel":
+        """The model under ``u = K x + w``, with ``w`` as its input:
+        ``(A + B K, B, C, D + E K, E, F)``."""
+        return S2SModel(self.A + np.outer(self.B, K), self.B, self.C, self.D + self.E * K, self.E, self.F)
+
 
 class P1Orbit(NamedTuple):
     """Period-1 orbit: pre-impact state ``x (2,)`` and step size ``u``."""
@@ -223,11 +228,6 @@ def p1_output_feedforward(model: S2SModel, K: np.ndarray, r: float) -> tuple[flo
     return split_feedforward((r - m.F - float(M @ m.C)) / gain, r)
 
 
-def closed_loop_equilibrium(model: S2SModel, K: np.ndarray, w: float) -> np.ndarray:
-    """Fixed point of ``x+ = A x + B (K x + w) + C``: ``(I - A - B K)^-1 (B w + C)``; (2,)."""
-    return np.linalg.solve(_I2 - model.A - np.outer(model.B, K), model.B * w + model.C)
-
-
 def p2_output_feedforward(
     model_left: S2SModel,
     model_right: S2SModel,
@@ -243,17 +243,11 @@ def p2_output_feedforward(
     steps ``y_s = (D_s + E_s K_s) x_s + E_s w_s + F_s``; the 2x2 system ``y(w) = r`` is
     solved exactly. Split each with :func:`split_feedforward` to get ``k_f, b_f``.
     """
+    closed_left, closed_right = model_left.closed_loop(K_left), model_right.closed_loop(K_right)
 
     def steps(w: np.ndarray) -> np.ndarray:
-        closed_l = S2SModel(model_left.A + np.outer(model_left.B, K_left), model_left.B,
-                            model_left.C + model_left.B * w[0])
-        closed_r = S2SModel(model_right.A + np.outer(model_right.B, K_right), model_right.B,
-                            model_right.C + model_right.B * w[1])
-        x_l, x_r = p2_orbit_states(closed_l, closed_r, 0.0, 0.0)
-        return np.array([
-            (model_left.D + model_left.E * K_left) @ x_l + model_left.E * w[0] + model_left.F,
-            (model_right.D + model_right.E * K_right) @ x_r + model_right.E * w[1] + model_right.F,
-        ])
+        x_left, x_right = p2_orbit_states(closed_left, closed_right, w[0], w[1])
+        return np.array([closed_left.actual_step(x_left, w[0]), closed_right.actual_step(x_right, w[1])])
 
     y0 = steps(np.zeros(2))
     jac = np.column_stack((steps(np.array([1.0, 0.0])) - y0, steps(np.array([0.0, 1.0])) - y0))

@@ -32,7 +32,6 @@ from .hlip import GRAVITY, HLIPModel
 from .s2s import (
     DEFAULT_COND_MAX,
     S2SModel,
-    closed_loop_equilibrium,
     deadbeat_gain,
     is_controllable,
     is_well_conditioned,
@@ -369,12 +368,11 @@ class OutputTrackingController(SteppingController):
         refs = self._references(v_des)
         if self._p2:
             ws = p2_output_feedforward(models[0], models[1], gains[0], gains[1], refs[0], refs[1])
-            closed = [S2SModel(m.A + np.outer(m.B, K), m.B, m.C) for m, K in zip(models, gains)]
-            xs = p2_orbit_states(closed[0], closed[1], ws[0], ws[1])
+            xs = p2_orbit_states(models[0].closed_loop(gains[0]), models[1].closed_loop(gains[1]), ws[0], ws[1])
         else:
             k_f, b_f = p1_output_feedforward(models[0], gains[0], refs[0])
             ws = (k_f * refs[0] + b_f,)
-            xs = (closed_loop_equilibrium(models[0], gains[0], ws[0]),)
+            xs = (p1_orbit_state(models[0].closed_loop(gains[0]), ws[0]),)
         return [LegPlan(check.frozen(x), r, w) for x, r, w in zip(xs, refs, ws)]
 
     def _command(self, slot, x, plan):

@@ -240,6 +240,41 @@ def test_feedforward_for_zero_and_nonzero_reference():
     assert b_f == 0.0 and k_f != 0.0
 
 
+def test_p2_output_feedforward_realises_both_references():
+    from planners import deadbeat_gain, p2_output_feedforward, split_feedforward
+
+    left = S2SModel(LAT.A * DISTORTION, 0.8 * LAT.B, [0.01, 0.05], D=[0.1, 0.02], E=0.85, F=-0.02)
+    right = S2SModel(LAT.A, LAT.B, [-0.01, -0.02], D=[-0.05, 0.01], E=0.9, F=0.01)
+    K_left, K_right = deadbeat_gain(left.A, left.B), deadbeat_gain(right.A, right.B)
+    r_left, r_right = -0.18, 0.42
+    w_left, w_right = p2_output_feedforward(left, right, K_left, K_right, r_left, r_right)
+    x = np.zeros(2)
+    for _ in range(30):
+        y_left = left.actual_step(x, K_left @ x + w_left)
+        x = left.next_state(x, K_left @ x + w_left)
+        y_right = right.actual_step(x, K_right @ x + w_right)
+        x = right.next_state(x, K_right @ x + w_right)
+    assert (y_left, y_right) == pytest.approx((r_left, r_right), abs=1e-9)
+    k_f, b_f = split_feedforward(w_left, r_left)
+    assert b_f == 0.0 and k_f * r_left == pytest.approx(w_left)
+
+
+def test_lateral_output_tracking_with_under_stepping():
+    """Lateral P2 on the leg-dependent truth with an actual-step map per leg: output
+    tracking realises the commanded lateral velocity; state tracking does not."""
+    truth = {Stance.LEFT: S2SModel(LAT.A * DISTORTION, 0.8 * LAT.B, D=[0.1, 0.02], E=0.85, F=-0.02),
+             Stance.RIGHT: S2SModel(LAT.A, LAT.B, D=[0.05, 0.0], E=0.9, F=0.02)}
+    v = np.full(240, 0.3)
+    errors = {}
+    for name in ("adaptive-state", "adaptive-output"):
+        ctrl = controller(name, hlip=LAT, orbit="P2", step_width=0.3)
+        _, y, _, _ = walk(ctrl, truth, v, LAT.p2_orbit(0.3, 0.3).x_left)
+        errors[name] = p2_velocity_error(y, v, LAT.period)[-1]
+    log.info("lateral under-stepping: %s", errors)
+    assert abs(errors["adaptive-output"]) < 1e-4
+    assert errors["adaptive-state"] == pytest.approx(-0.0116, abs=0.001)  # measured -0.0116
+
+
 # --- constant force (drag) while stepping in place ------------------------------------------
 def force_offset(hlip: HLIPModel, force: float, mass: float) -> np.ndarray:
     """C of a constant horizontal force on the H-LIP: p'' = lam^2 p + f in SSP, p'' = f in DSP."""
