@@ -4,7 +4,7 @@ Reusable for any Pinocchio robot: the robot model supplies names and parameters.
 """
 
 from .constraints import HolonomicConstraint, JointLock, LoopClosure
-from .contacts import Contact, LineContact, PointContact
+from .contacts import Contact, FlatContact, LineContact, PointContact
 from .controller import Gains, WbcConfig, WholeBodyController
 from .kinematics import KinematicsCache
 from .qp import QPResult, QPWeights, TaskSpaceQP
@@ -12,7 +12,7 @@ from .solvers import ProxQPSolver, QPSolver, SolverSettings
 from .tasks import ComTask, FrameOrientationTask, FramePositionTask, JointTask, Task
 
 __all__ = [
-    "HolonomicConstraint", "JointLock", "LoopClosure", "Contact", "LineContact", "PointContact", "Gains",
+    "HolonomicConstraint", "JointLock", "LoopClosure", "Contact", "FlatContact", "LineContact", "PointContact", "Gains",
     "WbcConfig", "WholeBodyController", "KinematicsCache", "QPResult", "QPWeights", "TaskSpaceQP",
     "ProxQPSolver", "QPSolver", "SolverSettings", "ComTask", "FrameOrientationTask", "FramePositionTask",
     "JointTask", "Task",

@@ -16,13 +16,20 @@ import numpy as np
 from .kinematics import KinematicsCache
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~10x more for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _tangents(normal: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit tangents (t1 along ``heading`` projected on the plane, t2 = n x t1)."""
     t1 = heading - (heading @ normal) * normal
-    norm = np.linalg.norm(t1)
-    t1 = np.array([1.0, 0.0, 0.0]) - normal[0] * normal if norm < 1e-9 else t1 / norm
-    t1 /= np.linalg.norm(t1)
-    return t1, np.cross(normal, t1)
+    norm = np.sqrt(t1 @ t1)
+    if norm < 1e-9:
+        t1 = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+        norm = np.sqrt(t1 @ t1)
+    t1 = t1 / norm
+    return t1, _cross(normal, t1)
 
 
 class Contact:
@@ -54,8 +61,8 @@ class Contact:
         """Indices (within the contact's ``dim`` forces) of the normal components."""
         raise NotImplementedError
 
-    def world_forces(self) -> list[np.ndarray]:
-        """Per contact point: (dim_i, 3) direction rows, to map solved f to world forces."""
+    def point_forces(self, f: np.ndarray) -> list[np.ndarray]:
+        """World force (3,) at each contact point (or sole frame) for the solved forces f (dim,)."""
         raise NotImplementedError
 
 
@@ -87,8 +94,12 @@ class PointContact(Contact):
     def normal_rows(self):
         return np.array([2])
 
-    def world_forces(self):
+    def directions(self) -> list[np.ndarray]:
+        """(3, 3) world directions of the force rows."""
         return [self.D]
+
+    def point_forces(self, f):
+        return [self.D.T @ f]
 
 
 class LineContact(Contact):
@@ -135,5 +146,57 @@ class LineContact(Contact):
     def normal_rows(self):
         return np.array([2, 4])
 
-    def world_forces(self):
+    def directions(self) -> list[np.ndarray]:
+        """World directions of the force rows: front (3, 3), back (2, 3)."""
         return [self.D_front, self.D_back]
+
+    def point_forces(self, f):
+        return [self.D_front.T @ f[:3], self.D_back.T @ f[3:]]
+
+
+class FlatContact(Contact):
+    """A flat foot: 6-D wrench at a sole frame, with CoP and friction limits.
+
+    Rows are the foot frame's local axes: forces ``[fx, fy, fz]`` then moments
+    ``[mx, my, mz]`` about the frame origin (sole centre). Inequalities: inner friction
+    pyramid, centre of pressure inside the ``half_length`` x ``half_width`` rectangle, and
+    a yaw-moment bound. Assumes the frame's z axis is the sole normal.
+    """
+
+    dim = 6
+    n_friction = 10
+
+    def __init__(self, frame: str, half_length: float, half_width: float, mu: float = 0.8, kd: float = 0.0,
+                 name: str | None = None, **kw) -> None:
+        super().__init__(name or frame, mu, kd, None, **kw)
+        if half_length <= 0 or half_width <= 0:
+            raise ValueError(f"flat contact {frame!r}: sole half sizes must be > 0, got {half_length}, {half_width}")
+        self.frame, self.hl, self.hw = frame, half_length, half_width
+        self._fid: int | None = None
+        self.R = np.eye(3)
+
+    def update(self, cache):
+        if self._fid is None:
+            self._fid = cache.frame_id(self.frame)
+        self.R = cache.placement(self._fid).rotation
+        Rt = self.R.T
+        jac = cache.jacobian(self._fid)
+        acc = cache.drift(self._fid)
+        self.J = np.vstack([Rt @ jac[:3], Rt @ jac[3:]])
+        self.drift = np.concatenate([Rt @ acc.linear, Rt @ acc.angular])
+
+    def friction_matrix(self):
+        mu = self.mu / np.sqrt(2.0)
+        F = np.zeros((10, 6))
+        rows = [([0, 2], [1, -mu]), ([0, 2], [-1, -mu]), ([1, 2], [1, -mu]), ([1, 2], [-1, -mu]),
+                ([3, 2], [1, -self.hw]), ([3, 2], [-1, -self.hw]), ([4, 2], [1, -self.hl]), ([4, 2], [-1, -self.hl]),
+                ([5, 2], [1, -mu * min(self.hl, self.hw)]), ([5, 2], [-1, -mu * min(self.hl, self.hw)])]
+        for k, (cols, vals) in enumerate(rows):
+            F[k, cols] = vals
+        return F
+
+    def normal_rows(self):
+        return np.array([2])
+
+    def point_forces(self, f):
+        return [self.R @ f[:3]]

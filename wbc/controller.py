@@ -3,7 +3,8 @@
 Nothing here is specific to one robot: the :class:`robots.RobotModel` supplies the names
 (actuators, springs, loops, feet and their contact points, base frame). Feet with two
 contact points become line contacts (front point first), feet with one point become point
-contacts.
+contacts, feet with more become flat (wrench) contacts at their ``<foot>-sole`` frame,
+sized by the points' extent in the foot frame (sole assumed parallel to its x-y plane).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 from robots import RobotModel
 
 from .constraints import JointLock, LoopClosure
-from .contacts import Contact, LineContact, PointContact
+from .contacts import Contact, FlatContact, LineContact, PointContact
 from .kinematics import KinematicsCache
 from .qp import QPResult, QPWeights, TaskSpaceQP
 from .tasks import ComTask, FrameOrientationTask, FramePositionTask, JointTask
@@ -78,8 +79,10 @@ class WholeBodyController:
                 self.contacts[foot] = LineContact(points[0], points[1], cfg.mu, cfg.contact_kd, name=foot)
             elif len(points) == 1:
                 self.contacts[foot] = PointContact(points[0], cfg.mu, cfg.contact_kd, name=foot)
-            else:
-                raise ValueError(f"foot {foot!r} has {len(points)} contact points; supported: 1 or 2")
+            else:  # a flat sole: wrench at the sole centre, CoP inside the points' rectangle
+                pts = np.array([c.point for c in robot.contacts if c.foot == foot])
+                half = (pts.max(axis=0) - pts.min(axis=0)) / 2
+                self.contacts[foot] = FlatContact(f"{foot}-sole", half[0], half[1], cfg.mu, cfg.contact_kd, name=foot)
         self.com = ComTask(cfg.com.kp, cfg.com.kd, cfg.com.weight)
         self.base_orientation = FrameOrientationTask(robot.base_frame, cfg.base_orientation.kp,
                                                      cfg.base_orientation.kd, cfg.base_orientation.weight,

@@ -25,7 +25,7 @@ class KinematicsCache:
         self.h = np.zeros(model.nv)
         self.q = pin.neutral(model)
         self.v = np.zeros(model.nv)
-        self._jac = np.zeros((6, model.nv))
+        self._lower = np.tril_indices(model.nv, -1)
 
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
         """Compute every term at ``q`` (nq,), ``v`` (nv,)."""
@@ -35,8 +35,8 @@ class KinematicsCache:
         pin.computeAllTerms(m, d, q, v)  # leaves data.a = classical acc. at zero vdot
         pin.updateFramePlacements(m, d)
         pin.centerOfMass(m, d, pin.KinematicLevel.ACCELERATION, False)
-        self.M[:] = d.M
-        self.M[np.tril_indices(self.nv, -1)] = self.M.T[np.tril_indices(self.nv, -1)]
+        self.M[:] = d.M  # Pinocchio fills the upper triangle
+        self.M[self._lower] = self.M.T[self._lower]
         self.h[:] = d.nle
 
     # ------------------------------------------------------------------ frames

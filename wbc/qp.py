@@ -230,12 +230,7 @@ class TaskSpaceQP:
         self.tau_prev = tau.copy()
         forces, col = {}, 0
         for c in self.contacts:
-            fc = f[col:col + c.dim]
-            k = 0
-            for D in c.world_forces():
-                forces_world = D.T @ fc[k:k + D.shape[0]]
-                forces.setdefault(c.name, []).append(forces_world)
-                k += D.shape[0]
+            forces[c.name] = np.array(c.point_forces(f[col:col + c.dim]))
             col += c.dim
-        return QPResult(tau, vdot, {k: np.array(v) for k, v in forces.items()}, ok, self.solver.status,
+        return QPResult(tau, vdot, forces, ok, self.solver.status,
                         {"assemble": t1 - t0, "solve": t2 - t1})
