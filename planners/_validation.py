@@ -50,7 +50,7 @@ def array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
         raise ValueError(f"{name} must be a numeric array of shape {shape}, got {value!r}") from None
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr!r}")
     return arr
 

@@ -133,7 +133,7 @@ class ParameterEstimator(ABC):
             e = np.clip(e, -self._clip, self._clip)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             candidate, pending = self._propose(phi, e)
-        if not np.all(np.isfinite(candidate)) or (self.validator is not None and not self.validator(candidate)):
+        if not np.isfinite(candidate).all() or (self.validator is not None and not self.validator(candidate)):
             self.n_refused += 1
             logger.debug("estimator update refused (%d so far); keeping the previous estimate", self.n_refused)
             return False

@@ -170,7 +170,8 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray | None = None, R: float
     B = check.array(B, (2,), "B")
     Q = np.eye(2) if Q is None else check.array(Q, (2, 2), "Q")
     R = check.positive(R, "R")
-    P = scipy.linalg.solve_discrete_are(A, B[:, None], Q, np.array([[R]]))
+    # balancing costs 15x the solve and buys nothing for a 2x2 pair
+    P = scipy.linalg.solve_discrete_are(A, B[:, None], Q, np.array([[R]]), balanced=False)
     return -(B @ P @ A) / (R + B @ P @ B)
 
 

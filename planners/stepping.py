@@ -213,9 +213,13 @@ class SteppingController(ABC):
             else:
                 phi = np.array([x_prev[0], x_prev[1], u_prev, 1.0])
                 z = np.array([x_pre[0], x_pre[1], y_prev]) if self.with_output else x_pre
-                self.last_prediction_error = z - self._models[prev_slot].theta(self.with_output).T @ phi
-                if self.adaptive and self._estimators[prev_slot].update(phi, z):
-                    self._adopt_validated(prev_slot)
+                if self.adaptive:
+                    estimator = self._estimators[prev_slot]
+                    if estimator.update(phi, z):
+                        self._adopt_validated(prev_slot)
+                    self.last_prediction_error = estimator.last_error  # of the model used so far
+                else:
+                    self.last_prediction_error = z - self._models[prev_slot].theta(self.with_output).T @ phi
         self._prev = (x_pre, u_cmd, y, slot)
 
     # --- introspection ------------------------------------------------------------------
