@@ -25,7 +25,6 @@ from . import _validation as check
 from .stance import Stance
 
 _I2 = np.eye(2)
-_E2 = np.array([0.0, 1.0])
 
 #: default bound on condition numbers above which a matrix is treated as singular
 DEFAULT_COND_MAX = 1e8

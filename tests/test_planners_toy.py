@@ -96,7 +96,7 @@ def test_adaptive_state_tracking_removes_error_at_every_plateau():
     ctrl = controller("adaptive-state")
     n = 40
     v = np.repeat([0.0, 0.5, 1.0], n)
-    _, y, _, _ = walk(ctrl, TOY, v, np.zeros(2))
+    _, y, _, xs = walk(ctrl, TOY, v, np.zeros(2))
     err = p1_velocity_error(y, v, SAG.period).reshape(3, n)
     settle_005 = [last_violation(e, 0.005) + 1 for e in err]
     settle_002 = [last_violation(e, 0.02) + 1 for e in err]
@@ -106,9 +106,8 @@ def test_adaptive_state_tracking_removes_error_at_every_plateau():
     assert max(settle_002) <= 12  # method.md: "< 0.02 m/s within about 10 steps"
     assert np.abs(err[:, -1]).max() < 1e-4
     assert ctrl.n_updates == 3 * n - 1 and ctrl.n_refused == 0
-    # the learned model need not equal the truth, but its orbit matches the realised one
-    x_star = ctrl.target(1.0)
-    assert np.all(np.isfinite(x_star))
+    # the learned model need not equal the truth, but its target is the realised orbit
+    np.testing.assert_allclose(ctrl.target(1.0), xs[-1], atol=1e-4)
 
 
 def test_adaptive_state_fresh_start_at_high_speed():
