@@ -1,0 +1,310 @@
+"""PyBullet backend: the robot's generated URDF plus loop constraints, springs and damping.
+
+Engine facts used here (PyBullet 3.2.7):
+
+* A link's (and the base's) frame is its principal inertial frame: the base pose and
+  velocity PyBullet reports are those of the pelvis centre of mass (world linear and world
+  angular velocity). They are converted to the pelvis frame (Pinocchio conventions).
+* URDF has no loop closures: each robot loop becomes a ``JOINT_POINT2POINT`` user
+  constraint (pivots expressed in the links' inertial frames) with a raised ``maxForce``.
+* Default velocity motors are disabled (VELOCITY_CONTROL, force 0); every substep the
+  backend applies, by TORQUE_CONTROL, motor torque + spring ``-K (q - q_ref)`` + joint
+  damping ``-D qdot`` (PyBullet's own joint damping and link damping are set to 0).
+* Armature (reflected rotor inertia, MuJoCo's ``armature``) has no PyBullet counterpart.
+  With ``armature="rotors"`` (default) each motor gets a rotor link of inertia
+  ``armature / gear^2`` geared to its joint by a ``JOINT_GEAR`` constraint (see
+  :mod:`backends._rotors`); ``armature="none"`` leaves it out.
+* No self-collision; floor is a static plane tilted by the slope.
+* :meth:`reset` restores a snapshot of the empty simulation (``restoreState``) before
+  setting the state, so contact caches and solver warm starts never leak between runs.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import os
+
+import numpy as np
+import pybullet as pb
+
+import robots
+
+from ._rotors import Rotor, urdf_with_rotors
+from .base import Backend, FloorContact, SimConfig, quat_to_matrix
+
+log = logging.getLogger(__name__)
+
+#: Ways of handling the model's armature (see the module docstring).
+ARMATURE_MODES = ("rotors", "none")
+#: Force limit of the rotor gear constraints (N m, on the rotor side).
+GEAR_MAX_FORCE = 1.0e4
+#: Bullet clamps every generalised velocity at 100 by default; rotors spin ``gear`` times
+#: faster than their joint, so the clamp is raised.
+MAX_COORDINATE_VELOCITY = 1.0e4
+#: Force limit of the loop-closure constraints, N (PyBullet's default of 500 N is too low:
+#: Cassie's achilles rods carry about 400 N standing and far more on impacts).
+LOOP_MAX_FORCE = 1.0e5
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+class PybulletBackend(Backend):
+    """The robot in PyBullet (DIRECT mode, one physics client per backend).
+
+    Attributes:
+        client: PyBullet physics client id.
+        body: the robot's body id.
+        floor: the floor's body id.
+        loop_constraints: user-constraint ids, one per ``robot.loops``.
+    """
+
+    name = "pybullet"
+
+    def __init__(self, robot, config: SimConfig, solver_iterations: int = 50, armature: str = "rotors") -> None:
+        if armature not in ARMATURE_MODES:
+            raise ValueError(f"armature must be one of {ARMATURE_MODES}, got {armature!r}")
+        if int(solver_iterations) < 1:
+            raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations}")
+        super().__init__(robot, config)
+        self.armature = armature
+        urdf_path = robot.urdf_path
+        self.rotors: list[Rotor] = []
+        if armature == "rotors":
+            drives = [(a.joint, a.gear, j.armature) for a in robot.description.actuators
+                      for j in robot.description.joints if j.name == a.joint]
+            urdf_path, self.rotors = urdf_with_rotors(robot.urdf_path, drives,
+                                                      os.path.join(robots.cache_root(), "backends"))
+        self.client = pb.connect(pb.DIRECT)
+        cid = self.client
+        pb.setTimeStep(config.sim_dt, physicsClientId=cid)
+        pb.setGravity(*config.gravity_vector, physicsClientId=cid)
+        pb.setPhysicsEngineParameter(numSubSteps=0, numSolverIterations=int(solver_iterations),
+                                     deterministicOverlappingPairs=1, physicsClientId=cid)
+        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
+        self.floor = pb.createMultiBody(0.0, plane, basePosition=[0, 0, 0],
+                                        baseOrientation=list(config.floor_quat_xyzw), physicsClientId=cid)
+        pb.changeDynamics(self.floor, -1, lateralFriction=config.friction, restitution=0.0, rollingFriction=0.0,
+                          spinningFriction=0.0, physicsClientId=cid)
+        q0 = robot.q_stand
+        self.body = pb.loadURDF(urdf_path, basePosition=list(q0[:3]), baseOrientation=list(q0[3:7]),
+                                useFixedBase=bool(config.fixed_base), flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                                physicsClientId=cid)
+        body = self.body
+        n = pb.getNumJoints(body, physicsClientId=cid)
+        link_of: dict[str, int] = {robot.base_frame: -1}
+        joint_of: dict[str, int] = {}
+        for i in range(n):
+            info = pb.getJointInfo(body, i, physicsClientId=cid)
+            link_of[info[12].decode()] = i
+            if info[2] == pb.JOINT_REVOLUTE:
+                joint_of[info[1].decode()] = i
+        self._link_of = link_of
+        self._link_name = {i: name for name, i in link_of.items()}
+        # robot-floor friction is the product of the two coefficients in Bullet: robot links get 1
+        for i in range(-1, n):
+            pb.changeDynamics(body, i, lateralFriction=1.0, restitution=0.0, rollingFriction=0.0, spinningFriction=0.0,
+                              linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            if i >= 0:
+                pb.changeDynamics(body, i, jointDamping=0.0, physicsClientId=cid)
+        # inertial frames (pose of the PyBullet link frame in the URDF link frame)
+        self._inertial = {i: pb.getDynamicsInfo(body, i, physicsClientId=cid)[3:5] for i in range(-1, n)}
+        ipos, iorn = self._inertial[-1]
+        self._base_ipos = np.asarray(ipos, dtype=float)
+        self._base_irot = quat_to_matrix(np.asarray(iorn, dtype=float))
+
+        # joints: Pinocchio index <-> PyBullet index, by name
+        model = robot.model
+        names = [model.names[j] for j in range(2, model.njoints)]
+        missing = [j for j in names if j not in joint_of]
+        if missing:
+            raise ValueError(f"joints {missing} of the Pinocchio model are not revolute joints of {robot.urdf_path}")
+        self._pb_joints = [joint_of[j] for j in names]
+        self._pin_q = np.array([model.joints[model.getJointId(j)].idx_q for j in names])
+        self._pin_v = np.array([model.joints[model.getJointId(j)].idx_v for j in names])
+        pos = {j: k for k, j in enumerate(names)}  # position in the PyBullet joint list
+        self._act_pos = np.array([pos[j] for j in robot.actuated_joints])
+        # springs and joint damping (torques applied by this backend)
+        self._stiffness = np.zeros(len(names))
+        self._spring_ref = np.zeros(len(names))
+        self._damping = np.zeros(len(names))
+        for j in robot.description.joints:
+            if j.name in pos:
+                k = pos[j.name]
+                self._stiffness[k], self._spring_ref[k], self._damping[k] = j.stiffness, j.spring_ref, j.damping
+        self.armature_ignored = {} if armature == "rotors" else {
+            j.name: j.armature for j in robot.description.joints if j.armature}
+        if self.armature_ignored:
+            log.info("pybullet without armature: ignoring %s", self.armature_ignored)
+        moving = sorted(joint_of.values())  # robot joints and rotors (fixed joints have no motor)
+        pb.setJointMotorControlArray(body, moving, pb.VELOCITY_CONTROL, targetVelocities=[0.0] * len(moving),
+                                     forces=[0.0] * len(moving), physicsClientId=cid)
+        # rotors: qdot_rotor = gear * qdot_joint (Bullet's gear row is qdot_a + ratio * qdot_b = 0)
+        self._rotor_joints = [joint_of[r.joint] for r in self.rotors]
+        self._rotor_driven = np.array([pos[r.driven] for r in self.rotors], dtype=int)
+        self._rotor_gear = np.array([r.gear for r in self.rotors])
+        self.gear_constraints = []
+        for r in self.rotors:
+            c = pb.createConstraint(body, link_of[r.link], body, link_of[self.robot.description.body_of_joint(r.driven).name],
+                                    pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+            pb.changeConstraint(c, gearRatio=-r.gear, maxForce=GEAR_MAX_FORCE, physicsClientId=cid)
+            self.gear_constraints.append(c)
+
+        # loop closures
+        self.loop_constraints = []
+        for lc in robot.loops:
+            l1, l2 = link_of[lc.body1], link_of[lc.body2]
+            p1 = self._urdf_to_inertial(l1, lc.point1)
+            p2 = self._urdf_to_inertial(l2, lc.point2)
+            c = pb.createConstraint(body, l1, body, l2, pb.JOINT_POINT2POINT, [0, 0, 0], list(p1), list(p2),
+                                    physicsClientId=cid)
+            pb.changeConstraint(c, maxForce=LOOP_MAX_FORCE, physicsClientId=cid)
+            self.loop_constraints.append(c)
+
+        # contact spheres: link -> [(name, centre in the link's inertial frame)]
+        self._spheres: dict[int, list[tuple[str, np.ndarray]]] = {}
+        for c in robot.contacts:
+            link = link_of[c.body]
+            centre = self._urdf_to_inertial(link, np.asarray(c.point) + c.radius * np.asarray(c.up))
+            self._spheres.setdefault(link, []).append((c.name, centre))
+
+        # one call on one link sets the whole multibody's clamp; combined with other
+        # changeDynamics arguments on every link it destabilised the robot in tests
+        pb.changeDynamics(body, -1, maxJointVelocity=MAX_COORDINATE_VELOCITY, physicsClientId=cid)
+        self._quat_ref = np.array(q0[3:7], dtype=float)
+        self._snapshot = pb.saveState(physicsClientId=cid)
+        log.info("pybullet backend: %s, %d joints, dt %g s x %d, slope %g rad about %s, fixed base %s, "
+                 "%d solver iterations", robot.name, len(names), config.sim_dt, self._substeps, config.slope,
+                 config.slope_axis, config.fixed_base, solver_iterations)
+        self.reset()
+
+    # ------------------------------------------------------------------ frames
+    def _urdf_to_inertial(self, link: int, p: np.ndarray) -> np.ndarray:
+        """A point (3,) in the URDF frame of ``link`` -> in its PyBullet (inertial) frame."""
+        ipos, iorn = self._inertial[link]
+        rot = quat_to_matrix(np.asarray(iorn, dtype=float))
+        return rot.T @ (np.asarray(p, dtype=float) - np.asarray(ipos, dtype=float))
+
+    # ------------------------------------------------------------------ hooks
+    def _engine_reset(self, q: np.ndarray, v: np.ndarray) -> None:
+        cid, body = self.client, self.body
+        pb.restoreState(self._snapshot, physicsClientId=cid)
+        rot = quat_to_matrix(q[3:7])
+        com_offset = rot @ self._base_ipos                     # pelvis origin -> pelvis COM, world
+        pos = q[:3] + com_offset
+        orn = self._quat_mul(q[3:7], self._inertial[-1][1])
+        pb.resetBasePositionAndOrientation(body, list(pos), list(orn), physicsClientId=cid)
+        w = rot @ v[3:6]
+        lin = rot @ v[:3] + _cross(w, com_offset)
+        pb.resetBaseVelocity(body, list(lin), list(w), physicsClientId=cid)
+        qj, vj = q[self._pin_q], v[self._pin_v]
+        for k, j in enumerate(self._pb_joints):
+            pb.resetJointState(body, j, float(qj[k]), float(vj[k]), physicsClientId=cid)
+        for k, j in enumerate(self._rotor_joints):
+            d = self._rotor_driven[k]
+            g = self._rotor_gear[k]
+            pb.resetJointState(body, j, float(g * qj[d]), float(g * vj[d]), physicsClientId=cid)
+        self._quat_ref = q[3:7].copy()
+
+    @staticmethod
+    def _quat_mul(a, b) -> np.ndarray:
+        """Hamilton product of quaternions ``[x y z w]``."""
+        ax, ay, az, aw = a
+        bx, by, bz, bw = b
+        return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                         aw * by - ax * bz + ay * bw + az * bx,
+                         aw * bz + ax * by - ay * bx + az * bw,
+                         aw * bw - ax * bx - ay * by - az * bz])
+
+    def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
+        st = pb.getJointStates(self.body, self._pb_joints, physicsClientId=self.client)
+        return np.array([s[0] for s in st]), np.array([s[1] for s in st])
+
+    def _engine_substep(self, tau: np.ndarray, force: np.ndarray) -> None:
+        cid, body = self.client, self.body
+        qj, vj = self._joint_states()
+        torque = -self._stiffness * (qj - self._spring_ref) - self._damping * vj
+        torque[self._act_pos] += tau
+        pb.setJointMotorControlArray(body, self._pb_joints, pb.TORQUE_CONTROL, forces=torque.tolist(),
+                                     physicsClientId=cid)
+        if np.any(force):
+            com = pb.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
+            pb.applyExternalForce(body, -1, force.tolist(), com, pb.WORLD_FRAME, physicsClientId=cid)
+        pb.stepSimulation(physicsClientId=cid)
+
+    def _engine_state(self) -> tuple[np.ndarray, np.ndarray]:
+        cid, body = self.client, self.body
+        pos_c, orn_c = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
+        rot_c = quat_to_matrix(np.asarray(orn_c, dtype=float))
+        rot = rot_c @ self._base_irot.T                         # pelvis frame orientation
+        com_offset = rot @ self._base_ipos
+        q = np.empty(self.nq)
+        v = np.empty(self.nv)
+        q[:3] = np.asarray(pos_c) - com_offset
+        quat = self._matrix_to_quat(rot)
+        if quat @ self._quat_ref < 0:  # keep the hemisphere of the quaternion given to reset()
+            quat = -quat
+        q[3:7] = quat
+        if self.config.fixed_base:
+            v[:6] = 0.0
+        else:
+            lin_c, ang = pb.getBaseVelocity(body, physicsClientId=cid)
+            ang = np.asarray(ang, dtype=float)
+            lin = np.asarray(lin_c, dtype=float) - _cross(ang, com_offset)
+            v[:3] = rot.T @ lin
+            v[3:6] = rot.T @ ang
+        qj, vj = self._joint_states()
+        q[self._pin_q] = qj
+        v[self._pin_v] = vj
+        return q, v
+
+    @staticmethod
+    def _matrix_to_quat(r: np.ndarray) -> np.ndarray:
+        """Unit quaternion ``[x y z w]`` of a rotation matrix (3, 3) (Shepperd's method)."""
+        tr = r[0, 0] + r[1, 1] + r[2, 2]
+        if tr > 0:
+            s = 2.0 * np.sqrt(tr + 1.0)
+            out = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s]
+        elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+            s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+            out = [0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
+        elif r[1, 1] > r[2, 2]:
+            s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+            out = [(r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
+        else:
+            s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+            out = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s]
+        out = np.asarray(out)
+        return out / np.linalg.norm(out)
+
+    def _engine_floor_contacts(self) -> list[FloorContact]:
+        points = pb.getContactPoints(bodyA=self.body, bodyB=self.floor, physicsClientId=self.client)
+        out = []
+        link_poses: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for p in points:
+            # p: flag, bodyA, bodyB, linkA, linkB, posOnA, posOnB, normalOnB (B -> A), distance,
+            #    normalForce, friction1, frictionDir1, friction2, frictionDir2
+            link = p[3]
+            on_a = np.asarray(p[5], dtype=float)
+            spheres = self._spheres.get(link, [])
+            name = None
+            if len(spheres) == 1:
+                name = spheres[0][0]
+            elif spheres:  # several spheres on one link (toe and heel): the nearest centre
+                if link not in link_poses:
+                    st = pb.getLinkState(self.body, link, computeForwardKinematics=True, physicsClientId=self.client)
+                    link_poses[link] = (np.asarray(st[0]), quat_to_matrix(np.asarray(st[1], dtype=float)))
+                pos, rot = link_poses[link]
+                name = min(spheres, key=lambda s: float(np.linalg.norm(pos + rot @ s[1] - on_a)))[0]
+            normal = np.asarray(p[7], dtype=float)
+            force = p[9] * normal + p[10] * np.asarray(p[11]) + p[12] * np.asarray(p[13])
+            out.append(FloorContact(self._link_name[link], name, on_a, normal, float(p[9]), force))
+        return out
+
+    def _engine_close(self) -> None:
+        try:
+            pb.disconnect(physicsClientId=self.client)
+        except pb.error:  # already disconnected
+            pass
