@@ -11,9 +11,9 @@ Engine facts used here (PyBullet 3.2.7):
   backend applies, by TORQUE_CONTROL, motor torque + spring ``-K (q - q_ref)`` + joint
   damping ``-D qdot`` (PyBullet's own joint damping and link damping are set to 0).
 * Armature (reflected rotor inertia, MuJoCo's ``armature``) has no PyBullet counterpart.
-  With ``armature="rotors"`` (default) each motor gets a rotor link of inertia
-  ``armature / gear^2`` geared to its joint by a ``JOINT_GEAR`` constraint (see
-  :mod:`backends._rotors`); ``armature="none"`` leaves it out.
+  With ``armature="rotors"`` (default) each motor gets a counter-rotating pair of rotor
+  links geared to its joint by ``JOINT_GEAR`` constraints, which adds exactly the armature to
+  the joint's inertia (see :mod:`backends._rotors`); ``armature="none"`` leaves it out.
 * No self-collision; floor is a static plane tilted by the slope.
 * :meth:`reset` restores a snapshot of the empty simulation (``restoreState``) before
   setting the state, so contact caches and solver warm starts never leak between runs.
@@ -141,15 +141,15 @@ class PybulletBackend(Backend):
         moving = sorted(joint_of.values())  # robot joints and rotors (fixed joints have no motor)
         pb.setJointMotorControlArray(body, moving, pb.VELOCITY_CONTROL, targetVelocities=[0.0] * len(moving),
                                      forces=[0.0] * len(moving), physicsClientId=cid)
-        # rotors: qdot_rotor = gear * qdot_joint (Bullet's gear row is qdot_a + ratio * qdot_b = 0)
+        # rotors: qdot_rotor = ratio * qdot_joint (Bullet's gear row is qdot_a + gearRatio * qdot_b = 0)
         self._rotor_joints = [joint_of[r.joint] for r in self.rotors]
         self._rotor_driven = np.array([pos[r.driven] for r in self.rotors], dtype=int)
-        self._rotor_gear = np.array([r.gear for r in self.rotors])
+        self._rotor_ratio = np.array([r.ratio for r in self.rotors])
         self.gear_constraints = []
         for r in self.rotors:
             c = pb.createConstraint(body, link_of[r.link], body, link_of[self.robot.description.body_of_joint(r.driven).name],
                                     pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=cid)
-            pb.changeConstraint(c, gearRatio=-r.gear, maxForce=GEAR_MAX_FORCE, physicsClientId=cid)
+            pb.changeConstraint(c, gearRatio=-r.ratio, maxForce=GEAR_MAX_FORCE, physicsClientId=cid)
             self.gear_constraints.append(c)
 
         # loop closures
@@ -204,7 +204,7 @@ class PybulletBackend(Backend):
             pb.resetJointState(body, j, float(qj[k]), float(vj[k]), physicsClientId=cid)
         for k, j in enumerate(self._rotor_joints):
             d = self._rotor_driven[k]
-            g = self._rotor_gear[k]
+            g = self._rotor_ratio[k]
             pb.resetJointState(body, j, float(g * qj[d]), float(g * vj[d]), physicsClientId=cid)
         self._quat_ref = q[3:7].copy()
 

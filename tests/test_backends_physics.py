@@ -149,8 +149,8 @@ def test_payload_and_leg_scale_reach_the_engines(heavy):
 
                     mass = sum(pb.getDynamicsInfo(sim.body, i, physicsClientId=sim.client)[0]
                                for i in range(-1, pb.getNumJoints(sim.body, physicsClientId=sim.client)))
-                # PyBullet's motor rotors weigh 0.1 g each (backends._rotors.ROTOR_MASS)
-                assert mass == pytest.approx(robot.total_mass, abs=2e-3)
+                # PyBullet's motor rotors weigh 0.1 g each, 20 of them (backends._rotors.ROTOR_MASS)
+                assert mass == pytest.approx(robot.total_mass, abs=3e-3)
 
 
 # ---------------------------------------------------------------- slope
