@@ -4,15 +4,15 @@ Measured with mujoco 4.0.1 / pybullet 3.2.7, sim_dt 0.5 ms (``pytest -s`` prints
 
 * hanging robot (fixed base, feet off the floor), torques 5 % of the limits at 5 Hz (joints stay
   clear of their limits): joint trajectories agree within 1.2 mrad, for 0.1 rad of motion.
-  Halving sim_dt changes nothing; stiffer MuJoCo loops (solref 0.0005 at 0.1 ms) take 0.3 mrad
-  off: what is left is the engines' constraint and limit models.
+  It is MuJoCo's soft loop closure (solref 0.002 s, from the MJCF): sim_dt 0.1 ms alone
+  changes nothing (1.18 mrad), solref 0.001 s gives 0.69 mrad, solref 0.0005 s at 0.1 ms 0.17.
 * the same run with PyBullet's armature left out (``armature="none"``): 35 mrad, so the
   rotor pairs standing in for MuJoCo's armature are what makes the engines agree; MuJoCo
   with armature zeroed vs PyBullet without rotors agree to 1.2 mrad.
 * start with the springs deflected (random loop-closed configuration), zero torque: the heel
   springs ring against the achilles loop, and MuJoCo's soft loop (solref 0.002 s) lets them
   ring differently: up to 20 mrad on the spring joints, 15 mrad on the others (MuJoCo solref
-  0.001 s halves it, 0.0005 s at sim_dt 0.1 ms brings it to 3 mrad).
+  0.001 s: 10 mrad; 0.0005 s at sim_dt 0.1 ms: 3 mrad).
 * floating robot (gravity on, in the air, initial base twist, 5 % torques): base position
   within 0.013 mm, orientation 0.19 mrad, joints 1.1 mrad.
 
