@@ -61,7 +61,7 @@ class TimeSeries:
 
     def add(self, **values) -> None:
         for k, v in values.items():
-            self.columns.setdefault(k, []).append(np.asarray(v, dtype=float))
+            self.columns.setdefault(k, []).append(np.array(v, dtype=float))  # a copy: callers pass live buffers
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.stack(v) for k, v in self.columns.items() if v}

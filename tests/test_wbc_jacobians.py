@@ -101,7 +101,7 @@ def test_contacts(cassie, state):
         c0.update(q, v)
         c1.update(q1, v)
         contact.update(c0)
-        dirs = contact.world_forces()
+        dirs = contact.directions()
         fd_vel, fd_drift = [], []
         for D, p in zip(dirs, points):
             f0, f1 = c0.frame_id(p), c1.frame_id(p)

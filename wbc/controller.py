@@ -45,10 +45,11 @@ class WbcConfig:
     swing_foot_orientation: Gains = field(default_factory=lambda: Gains(200.0, 20.0, (0.05, 1.0, 0.05)))
     posture: Gains = field(default_factory=lambda: Gains(50.0, 10.0, 0.01))
     mu: float = 0.8
+    contact_min_force: float = 20.0  # N per stance foot: a foot the QP unloads lifts off in the simulator
     contact_kd: float = 0.0
     loop_kp: float = 400.0
     loop_kd: float = 40.0
-    spring_kd: float = 0.0
+    spring_kd: float = 20.0  # QP-side damping of spring rates: removes the leg-spring oscillation
     rigid_springs: bool = True
     weights: QPWeights = field(default_factory=QPWeights)
 
@@ -75,14 +76,17 @@ class WholeBodyController:
             constraints.append(JointLock(model, robot.spring_joints, kd=cfg.spring_kd, name="springs"))
         self.contacts: dict[str, Contact] = {}
         for foot, points in robot.feet.items():
+            fmin = cfg.contact_min_force / max(len(points), 1)
             if len(points) == 2:
-                self.contacts[foot] = LineContact(points[0], points[1], cfg.mu, cfg.contact_kd, name=foot)
+                self.contacts[foot] = LineContact(points[0], points[1], cfg.mu, cfg.contact_kd, name=foot,
+                                                  f_min=fmin)
             elif len(points) == 1:
-                self.contacts[foot] = PointContact(points[0], cfg.mu, cfg.contact_kd, name=foot)
+                self.contacts[foot] = PointContact(points[0], cfg.mu, cfg.contact_kd, name=foot, f_min=fmin)
             else:  # a flat sole: wrench at the sole centre, CoP inside the points' rectangle
                 pts = np.array([c.point for c in robot.contacts if c.foot == foot])
                 half = (pts.max(axis=0) - pts.min(axis=0)) / 2
-                self.contacts[foot] = FlatContact(f"{foot}-sole", half[0], half[1], cfg.mu, cfg.contact_kd, name=foot)
+                self.contacts[foot] = FlatContact(f"{foot}-sole", half[0], half[1], cfg.mu, cfg.contact_kd, name=foot,
+                                                  f_min=cfg.contact_min_force)
         self.com = ComTask(cfg.com.kp, cfg.com.kd, cfg.com.weight)
         self.base_orientation = FrameOrientationTask(robot.base_frame, cfg.base_orientation.kp,
                                                      cfg.base_orientation.kd, cfg.base_orientation.weight,
@@ -125,12 +129,18 @@ class WholeBodyController:
             self.swing_position[foot].active = foot not in stance
             self.swing_orientation[foot].active = foot not in stance
 
+    def passive_torque(self, q: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+        """(nv,) spring torques when the springs are compliant in the controller's model, else None."""
+        if self.config.rigid_springs or not self.robot.spring_joints:
+            return None
+        return self.robot.spring_torques(q, v)
+
     def compute(self, q: np.ndarray, v: np.ndarray) -> QPResult:
         """Torques (nu,) for the state ``q`` (nq,), ``v`` (nv,) (in the result, with forces)."""
         t0 = time.perf_counter()
         self.cache.update(q, v)
         t1 = time.perf_counter()
-        res = self.qp.solve(self.cache)
+        res = self.qp.solve(self.cache, self.passive_torque(q, v))
         res.timings["pinocchio"] = t1 - t0
         self.timings = res.timings
         return res

@@ -153,8 +153,13 @@ class TaskSpaceQP:
         raise KeyError(f"no task named {name!r}; tasks: {[t.name for t in self.tasks]}")
 
     # ------------------------------------------------------------------ solve
-    def solve(self, cache: KinematicsCache) -> QPResult:
-        """Assemble and solve at the cache's state; returns torques that are always finite."""
+    def solve(self, cache: KinematicsCache, passive_torque: np.ndarray | None = None) -> QPResult:
+        """Assemble and solve at the cache's state; returns torques that are always finite.
+
+        Args:
+            cache: the tick's Pinocchio terms.
+            passive_torque: (nv,) known generalised torques (e.g. compliant springs ``-K q``).
+        """
         t0 = time.perf_counter()
         nv, w = self.nv, self.weights
         H, g, A, b = self.H, self.g, self.A, self.b
@@ -181,6 +186,8 @@ class TaskSpaceQP:
         # --- dynamics: M vdot - S^T tau - J_h^T lam - J_c^T f = -h - D v
         A[:nv, :nv] = cache.M
         b[:nv] = -cache.h - self.damping * cache.v
+        if passive_torque is not None:
+            b[:nv] += passive_torque
         row, col = nv, self.i_lam.start
         for c in self.constraints:
             J = c.compute_jacobian(cache)

@@ -38,13 +38,15 @@ class ProxQPSolver(QPSolver):
     """ProxQP dense with box constraints; warm-started from the previous solution.
 
     The first call initialises the solver (no warm start exists yet); a size change
-    re-initialises it.
+    re-initialises it; a warm-started solve that fails is retried once from cold
+    (counted in ``cold_retries``).
     """
 
     def __init__(self, settings: SolverSettings | None = None) -> None:
         self.settings = settings or SolverSettings()
         self._qp: proxqp.dense.QP | None = None
         self._dims: tuple[int, int, int] | None = None
+        self.cold_retries = 0
 
     def _configure(self, qp: proxqp.dense.QP) -> None:
         s = qp.settings
@@ -66,6 +68,15 @@ class ProxQPSolver(QPSolver):
         self._qp.solve()
         res = self._qp.results
         ok = res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED
+        if not ok and self._qp.settings.initial_guess != proxqp.InitialGuess.NO_INITIAL_GUESS:
+            # a warm start from a far-away previous solution can stall: retry cold
+            self.cold_retries += 1
+            self._qp = proxqp.dense.QP(*dims, True)
+            self._configure(self._qp)
+            self._qp.init(H, g, A, b, C, l, u, l_box, u_box)
+            self._qp.solve()
+            res = self._qp.results
+            ok = res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED
         self.status = str(res.info.status).split(".")[-1]
         self.iterations = int(res.info.iter)
         x = res.x

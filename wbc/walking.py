@@ -1,0 +1,287 @@
+"""Walking: S2S foot placement (planners) realised by the task-space QP, at 1 kHz.
+
+Per control tick (:meth:`WalkingController.update`):
+
+1. one Pinocchio pass at the measured state;
+2. gait clock: touchdown on swing-foot contact (after half the step) or at the end of the
+   single support; at a touchdown the stepping controller learns from the step that
+   ended (pre-impact state, commanded and actual step) and the stance switches;
+3. S2S state of each horizontal axis in the heading frame (COM relative to the stance
+   sole, yaw removed), its pre-impact prediction, and the step ``(u_x, u_y)`` from the
+   stepping controller (``hlip``, ``adaptive-state`` or ``adaptive-output``);
+4. output references for the QP: COM height (Bezier to z0 above the stance sole), base
+   orientation (level, heading), swing sole position (Bezier from lift-off to the step
+   target, vertical Bezier ending below the ground), swing foot orientation (parallel to
+   the ground), posture;
+5. the QP solve: torques.
+
+Nothing is robot-specific: feet, soles and the stance-ankle motor come from the model.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+import planners
+from planners import Stance
+from robots import RobotModel
+
+from .controller import Gains, WbcConfig, WholeBodyController
+from .qp import QPResult
+
+log = logging.getLogger(__name__)
+
+
+def walking_wbc_config() -> WbcConfig:
+    """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
+    return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0),
+                     swing_foot=Gains(400.0, 40.0, 10.0), posture=Gains(50.0, 10.0, 0.02))
+
+
+@dataclass
+class WalkingConfig:
+    """Gait parameters (paper defaults: T = 0.3 s, z0 = 0.75 m) and controller options."""
+
+    controller: str = "adaptive-state"
+    z0: float = 0.75
+    t_ssp: float = 0.3
+    step_width: float = 0.3
+    z_max: float = 0.2
+    z_neg: float = -0.01
+    gamma: float = 0.2
+    touchdown_force: float = 20.0
+    late_touchdown_phase: float = 1.0
+    zero_stance_ankle_torque: bool = True
+    first_stance: str = "left"
+    settle_time: float = 1.0
+    launch_time: float = 1.0
+    launch_offset: float = 0.06  # m: COM outside the stance sole at lift-off (half the orbit's 0.15)
+    wbc: WbcConfig = field(default_factory=walking_wbc_config)
+
+    def __post_init__(self) -> None:
+        for name in ("z0", "t_ssp"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("launch_time", "settle_time"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.controller not in planners.CONTROLLER_NAMES:
+            raise ValueError(f"unknown stepping controller {self.controller!r}; "
+                             f"choose one of {list(planners.CONTROLLER_NAMES)}")
+
+
+@dataclass
+class StepRecord:
+    """One touchdown: time, stance that ended, pre-impact states, commanded and actual steps."""
+
+    t: float
+    stance: str
+    x_sagittal: np.ndarray
+    x_lateral: np.ndarray
+    u_cmd: np.ndarray
+    u_actual: np.ndarray
+    foothold: np.ndarray
+
+
+def yaw_of(rot: np.ndarray) -> float:
+    return float(np.arctan2(rot[1, 0], rot[0, 0]))
+
+
+def rot_z(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class WalkingController:
+    """Walking controller of a biped (two feet named ``left`` and ``right`` in the model).
+
+    Args:
+        robot: the robot model (controller side).
+        config: gait and controller options.
+    """
+
+    def __init__(self, robot: RobotModel, config: WalkingConfig | None = None) -> None:
+        self.robot = robot
+        self.config = cfg = config or WalkingConfig()
+        if set(robot.feet) != {"left", "right"}:
+            raise ValueError(f"walking needs feet 'left' and 'right', the model has {sorted(robot.feet)}")
+        self.wbc = WholeBodyController(robot, cfg.wbc)
+        self.wbc.com.weight[:2] = 0.0
+        self.cache = self.wbc.cache
+        self.stepping = planners.Stepping3D(cfg.controller, planners.Stepping3DConfig(
+            z0=cfg.z0, t_ssp=cfg.t_ssp, step_width=cfg.step_width,
+            estimator=planners.EstimatorConfig(gamma=cfg.gamma)))
+        self.hlip = planners.HLIPModel(cfg.z0, cfg.t_ssp)
+        self.trajectories = planners.StepTrajectories(planners.StepTrajectoryConfig(z_max=cfg.z_max, z_neg=cfg.z_neg))
+        self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=0.5), cfg.first_stance)
+        self.sole = {f: self.cache.frame_id(f"{f}-sole") for f in ("left", "right")}
+        self.contact_points = robot.feet
+        self.ankle_motor = {f: self._ankle_motor(f) for f in ("left", "right")}
+        self._foot_rot0 = {}
+        self.cache.update(robot.q_stand, np.zeros(robot.model.nv))
+        for f in ("left", "right"):
+            body = self.wbc.swing_orientation[f].frame
+            self._foot_rot0[f] = self.cache.placement(self.cache.frame_id(body)).rotation.copy()
+        self.steps: list[StepRecord] = []
+        self.u_cmd = np.zeros(2)
+        self.x_pre = np.zeros((2, 2))  # predicted pre-impact states (sagittal, lateral)
+        self.x_now = np.zeros((2, 2))
+        self.swing_target = np.zeros(3)
+        self.swing_ref = np.zeros(3)
+        self.heading = 0.0
+        self._started = False
+        self._t_start: float | None = None
+        self._t_settle: float | None = None
+
+    # ------------------------------------------------------------------ launch
+    def _begin_launch(self, t: float, base_rot: np.ndarray) -> None:
+        """Plan the double-support launch: a slow COM shift towards the first stance foot.
+
+        From rest with the COM midway between the feet, the first single support would
+        fall away from the stance foot (a P2 orbit starts with the COM moving towards it),
+        and the first step would be huge. Shifting the COM ``launch_shift`` towards the
+        stance sole (and down to z0) first puts the first pre-impact state near the orbit.
+        """
+        cfg = self.config
+        self._t_start = t
+        self.heading = yaw_of(base_rot)
+        rz = rot_z(self.heading)
+        stance = Stance.parse(cfg.first_stance)
+        ps = rz.T @ self.cache.placement(self.sole[stance.value]).translation
+        ground = float(min(self.cache.placement(self.sole[f]).translation[2] for f in ("left", "right")))
+        c0 = rz.T @ self.cache.com
+        self._launch_from = c0.copy()
+        self._launch_to = np.array([c0[0], ps[1] + stance.lateral_sign * cfg.launch_offset, ground + cfg.z0])
+        self.wbc.set_stance({"left", "right"})
+        self.wbc.qp.set_zero_torque(np.zeros(self.robot.nu, dtype=bool))
+        self.wbc.com.weight[:] = np.broadcast_to(cfg.wbc.com.weight, (3,))
+
+    def _launch(self, t: float) -> QPResult:
+        """Double support: COM along a smoothstep (zero end velocities) to the launch point."""
+        T = self.config.launch_time
+        s = min((t - self._t_start) / T, 1.0)
+        h, dh, ddh = s * s * (3 - 2 * s), 6 * s * (1 - s) / T, (6 - 12 * s) / T**2
+        delta = self._launch_to - self._launch_from
+        rz = rot_z(self.heading)
+        self.wbc.com.set_reference(rz @ (self._launch_from + h * delta), rz @ (dh * delta), rz @ (ddh * delta))
+        self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
+        return self.wbc.qp.solve(self.cache)
+
+    # ------------------------------------------------------------------ setup
+    def _ankle_motor(self, foot: str) -> int:
+        """Index (in the torque vector) of the actuated joint closest to the foot."""
+        model = self.robot.model
+        body = next(c.body for c in self.robot.contacts if c.foot == foot)
+        joint = model.frames[model.getFrameId(body)].parentJoint
+        actuated = list(self.robot.actuated_joints)
+        while joint > 0:
+            name = model.names[joint]
+            if name in actuated:
+                return actuated.index(name)
+            joint = model.parents[joint]
+        raise ValueError(f"no actuated joint drives foot {foot!r}")
+
+    def _set_stance(self, stance: Stance) -> None:
+        self.wbc.set_stance({stance.value})
+        mask = np.zeros(self.robot.nu, dtype=bool)
+        if self.config.zero_stance_ankle_torque:
+            mask[self.ankle_motor[stance.value]] = True
+        self.wbc.qp.set_zero_torque(mask)
+
+    def _start_step(self, t: float) -> None:
+        """Remember where the swing foot and COM start this step (heading frame)."""
+        stance = self.clock.stance
+        ps = self.cache.placement(self.sole[stance.value]).translation
+        pw = self.cache.placement(self.sole[stance.other.value]).translation
+        rz = rot_z(self.heading)
+        self.swing_start = (rz.T @ (pw - ps))[:2]
+        self.com_z_start = float(self.cache.com[2] - ps[2])
+
+    # ------------------------------------------------------------------ tick
+    def s2s_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(sagittal (2,), lateral (2,)) S2S states ``[p, v]`` relative to the stance sole."""
+        ps = self.cache.placement(self.sole[self.clock.stance.value]).translation
+        rz = rot_z(self.heading)
+        p = rz.T @ (self.cache.com - ps)
+        v = rz.T @ self.cache.com_velocity
+        return np.array([p[0], v[0]]), np.array([p[1], v[1]])
+
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, swing_contact_force: dict[str, float],
+               v_des: tuple[float, float]) -> QPResult:
+        """One control tick.
+
+        Args:
+            t: time, s.
+            q, v: measured state (nq,), (nv,) (Pinocchio conventions).
+            swing_contact_force: foot name -> total normal force on its contact points, N.
+            v_des: commanded (v_x, v_y) in the heading frame, m/s.
+        """
+        cfg = self.config
+        self.cache.update(q, v)
+        base_rot = self.cache.placement(self.cache.frame_id(self.robot.base_frame)).rotation
+        if self._t_settle is None:  # quiet stance first: the springs load up and settle
+            self._t_settle = t
+            self.wbc.reset_references(q)
+            self.wbc.set_stance({"left", "right"})
+        if t - self._t_settle < cfg.settle_time:
+            return self.wbc.qp.solve(self.cache)
+        if self._t_start is None:
+            self._begin_launch(t, base_rot)
+        if t - self._t_start < cfg.launch_time:
+            return self._launch(t)
+        if not self._started:
+            self.clock.reset(cfg.first_stance, t)
+            self._set_stance(self.clock.stance)
+            self._start_step(t)
+            self.wbc.com.weight[:2] = 0.0
+            self._started = True
+        # --- gait: touchdown?
+        swing = self.clock.stance.other.value
+        impact = swing_contact_force.get(swing, 0.0) > cfg.touchdown_force
+        x_sag, x_lat = self.s2s_state()
+        ended = self.clock.update(t, impact)
+        if ended is not None:
+            old = self.cache.placement(self.sole[ended.value]).translation.copy()
+            new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
+            u_act = (rot_z(self.heading).T @ (new - old))[:2]
+            self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended)
+            self.steps.append(StepRecord(t, ended.value, x_sag, x_lat, self.u_cmd.copy(), u_act, new))
+            self._set_stance(self.clock.stance)
+            self._start_step(t)
+            x_sag, x_lat = self.s2s_state()
+        stance = self.clock.stance
+        t_step = t - self.clock.step_start
+        tau = min(t_step / cfg.t_ssp, 1.0)
+        # --- S2S: predicted pre-impact state and step
+        self.x_now[:] = (x_sag, x_lat)
+        self.x_pre[0] = self.hlip.predict_pre_impact(x_sag, t_step)
+        self.x_pre[1] = self.hlip.predict_pre_impact(x_lat, t_step)
+        self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance, v_des)
+        # --- output references
+        ps = self.cache.placement(self.sole[stance.value]).translation
+        rz = rot_z(self.heading)
+        hor = self.trajectories.swing_horizontal(tau, self.swing_start, self.u_cmd, cfg.t_ssp)
+        ver = self.trajectories.swing_vertical(tau, cfg.t_ssp)
+        pos = ps + rz @ np.array([hor.pos[0], hor.pos[1], ver.pos])
+        vel = rz @ np.array([hor.vel[0], hor.vel[1], ver.vel])
+        acc = rz @ np.array([hor.acc[0], hor.acc[1], ver.acc])
+        if t_step >= cfg.t_ssp:  # late touchdown: keep pressing the foot down
+            vel[2], acc[2] = -0.2, 0.0
+            pos[2] = ps[2] + cfg.z_neg - 0.2 * (t_step - cfg.t_ssp)
+        self.swing_ref[:] = pos
+        self.swing_target[:] = ps + rz @ np.array([self.u_cmd[0], self.u_cmd[1], 0.0])
+        task = self.wbc.swing_position[stance.other.value]
+        task.set_reference(pos, vel, acc)
+        self.wbc.swing_orientation[stance.other.value].set_reference(rz @ self._foot_rot0[stance.other.value],
+                                                                     np.zeros(3), np.zeros(3))
+        com = self.trajectories.com_height(tau, self.com_z_start, cfg.z0, cfg.t_ssp)
+        self.wbc.com.set_reference(np.array([0.0, 0.0, ps[2] + com.pos]), np.array([0.0, 0.0, com.vel]),
+                                   np.array([0.0, 0.0, com.acc]))
+        self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
+        # --- QP
+        return self.wbc.qp.solve(self.cache)
