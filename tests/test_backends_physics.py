@@ -202,3 +202,30 @@ def test_force_on_floating_pelvis_accelerates_the_com(cassie, profile):
         print(f"{name} {profile}: COM acceleration {acc.round(4)} m/s^2, F/m {expected.round(4)}, error {err:.2%}")
         assert err <= 0.02
     assert np.linalg.norm(results["mujoco"] - results["pybullet"]) <= 0.02 * np.linalg.norm(results["mujoco"])
+
+
+# ---------------------------------------------------------------- friction
+def test_friction_setting_decides_whether_a_push_slides_the_robot(engine, nominal_drop, cassie):
+    """From rest on its shells, a horizontal push of 0.5 m g: slides with friction 0.3, holds with 1.0.
+
+    Sliding COM acceleration is about F/m - mu g = 1.96 m/s^2 (measured 2.3 in both engines:
+    the push also tips the robot, which unloads the contacts a little).
+    """
+    mg = cassie.total_mass * G
+    acc = {}
+    for mu in (0.3, 1.0):
+        with backends.make(engine, cassie, friction=mu) as sim:
+            sim.reset(nominal_drop.q, nominal_drop.v)
+            for _ in range(50):
+                sim.step(np.zeros(sim.nu))
+            sim.set_external_force([0.5 * mg, 0.0, 0.0])
+            s0 = sim.state()
+            v0 = com_velocity(cassie, s0.q, s0.v)
+            for _ in range(200):
+                sim.step(np.zeros(sim.nu))
+            s = sim.state()
+            acc[mu] = (com_velocity(cassie, s.q, s.v)[0] - v0[0]) / 0.2
+    print(f"{engine}: push 0.5 m g: COM acceleration {acc[0.3]:.2f} m/s^2 with friction 0.3 "
+          f"(F/m - mu g = {0.2 * G:.2f}), {acc[1.0]:.3f} m/s^2 with friction 1.0")
+    assert 1.5 <= acc[0.3] <= 2.8
+    assert abs(acc[1.0]) <= 0.3
