@@ -78,10 +78,20 @@ class PybulletBackend(Backend):
             urdf_path, self.rotors = urdf_with_rotors(robot.urdf_path, drives,
                                                       os.path.join(robots.cache_root(), "backends"))
         self.client = pb.connect(pb.DIRECT)
+        try:
+            self._build(robot, config, urdf_path, int(solver_iterations))
+        except Exception:
+            pb.disconnect(physicsClientId=self.client)
+            self._closed = True
+            raise
+        self.reset()
+
+    def _build(self, robot, config: SimConfig, urdf_path: str, solver_iterations: int) -> None:
+        """Populate the physics client: floor, robot, motors off, rotors, loops, snapshot."""
         cid = self.client
         pb.setTimeStep(config.sim_dt, physicsClientId=cid)
         pb.setGravity(*config.gravity_vector, physicsClientId=cid)
-        pb.setPhysicsEngineParameter(numSubSteps=0, numSolverIterations=int(solver_iterations),
+        pb.setPhysicsEngineParameter(numSubSteps=0, numSolverIterations=solver_iterations,
                                      deterministicOverlappingPairs=1, physicsClientId=cid)
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
         self.floor = pb.createMultiBody(0.0, plane, basePosition=[0, 0, 0],
@@ -134,7 +144,7 @@ class PybulletBackend(Backend):
             if j.name in pos:
                 k = pos[j.name]
                 self._stiffness[k], self._spring_ref[k], self._damping[k] = j.stiffness, j.spring_ref, j.damping
-        self.armature_ignored = {} if armature == "rotors" else {
+        self.armature_ignored = {} if self.armature == "rotors" else {
             j.name: j.armature for j in robot.description.joints if j.armature}
         if self.armature_ignored:
             log.info("pybullet without armature: ignoring %s", self.armature_ignored)
@@ -178,7 +188,6 @@ class PybulletBackend(Backend):
         log.info("pybullet backend: %s, %d joints, dt %g s x %d, slope %g rad about %s, fixed base %s, "
                  "%d solver iterations", robot.name, len(names), config.sim_dt, self._substeps, config.slope,
                  config.slope_axis, config.fixed_base, solver_iterations)
-        self.reset()
 
     # ------------------------------------------------------------------ frames
     def _urdf_to_inertial(self, link: int, p: np.ndarray) -> np.ndarray:
