@@ -25,6 +25,9 @@ import zmq
 
 log = logging.getLogger(__name__)
 
+#: Seconds :func:`request_web_url` waits for a server to answer.
+CONNECT_TIMEOUT = 5.0
+
 #: msgpack float64 array element: marker byte 0xcb then the big-endian double.
 _F64 = np.dtype([("tag", "u1"), ("value", ">f8")])
 
@@ -47,12 +50,13 @@ def pack_set_transform(prefix: bytes, matrix: np.ndarray) -> bytes:
     return prefix + entries.tobytes()
 
 
-def request_web_url(zmq_url: str, timeout: float = 5.0) -> str:
+def request_web_url(zmq_url: str, timeout: float | None = None) -> str:
     """Ask the meshcat server at ``zmq_url`` for its HTTP address.
 
     Raises:
-        TimeoutError: no answer within ``timeout`` s (no server there).
+        TimeoutError: no answer within ``timeout`` s (default :data:`CONNECT_TIMEOUT`).
     """
+    timeout = CONNECT_TIMEOUT if timeout is None else timeout
     socket = zmq.Context.instance().socket(zmq.REQ)
     socket.setsockopt(zmq.LINGER, 0)
     try:

@@ -72,6 +72,22 @@ def floor_rotation(slope: float, axis: str = "y") -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
+def grid_segments(half_size: float, spacing: float) -> np.ndarray:
+    """(2 M, 3) end points of a square grid in the z = 0 plane, as segments one ``spacing`` long.
+
+    Lines every ``spacing`` m over ``[-half_size, half_size]`` in x and y; rows 2k, 2k+1 are the
+    ends of segment k.
+    """
+    n = int(round(half_size / spacing))
+    ticks = np.arange(-n, n + 1) * spacing
+    a, b = np.meshgrid(ticks, ticks[:-1], indexing="ij")  # a: the line's coordinate, b: segment start
+    a, b = a.ravel(), b.ravel()
+    zeros = np.zeros_like(a)
+    along_y = np.stack([np.stack([a, b, zeros], 1), np.stack([a, b + spacing, zeros], 1)], 1)
+    along_x = along_y[:, :, [1, 0, 2]]
+    return np.concatenate([along_y, along_x]).reshape(-1, 3)
+
+
 def rgb_int(rgba: np.ndarray) -> int:
     """``0xRRGGBB`` of an (4,) or (3,) colour with components in [0, 1]."""
     r, g, b = (int(round(255 * float(np.clip(x, 0.0, 1.0)))) for x in np.asarray(rgba)[:3])

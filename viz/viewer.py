@@ -4,9 +4,12 @@ Scene tree (all under :data:`ROOT`)::
 
     robot/<body>/<k>         visual k of a body (mesh, box, sphere, cylinder); loaded once,
                              only robot/<body> transforms are sent per frame
-    floor                    the floor slab (tilted by :meth:`Viewer.set_floor`)
+    floor/{slab, grid}       the floor (tilted by :meth:`Viewer.set_floor`)
     com, swing_ref, target_foothold, footholds/<i>, predicted/{point, velocity},
     contact_forces/<name>, external_force       the markers of :meth:`Viewer.update`
+
+Points sent are world coordinates; :data:`ROOT` itself carries the view offset (see
+:meth:`Viewer.set_camera`).
 
 A marker left out of an :meth:`Viewer.update` call is hidden until it is given again.
 Drawing is throttled on wall-clock time, and commands go through a pipelined
@@ -40,7 +43,17 @@ MAX_FOOTHOLDS = 24
 COLORS = {
     "com": 0xFF8C00, "footholds": 0x1F77B4, "target_foothold": 0x2CA02C, "swing_ref": 0xE377C2,
     "predicted": 0xD62728, "contact_forces": 0x17BECF, "external_force": 0xFF1010, "floor": 0xB0B0B0,
+    "grid": 0x505050,
 }
+#: Half the side of the square floor, m.
+FLOOR_HALF_SIZE = 25.0
+#: With ``follow``, the view centre is this far below the base, m ...
+FOLLOW_BELOW_BASE = 0.4
+#: ... and moves when the base has moved more than this, m.
+FOLLOW_DEADBAND = 0.02
+#: The floor grid: lines every GRID_SPACING m over +-GRID_HALF_SIZE m around the robot.
+GRID_SPACING = 0.5
+GRID_HALF_SIZE = 8.0
 
 Point = np.ndarray  # (3,)
 
@@ -63,6 +76,11 @@ def _geometry_object(geom) -> mg.Geometry | None:
     return None
 
 
+def _path_of(path: str) -> Path:
+    """meshcat Path of ``"/a/b/c"``."""
+    return Path(tuple(p for p in path.split("/") if p))
+
+
 # meshcat cylinders stand along y; description cylinders along z.
 _Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
 
@@ -79,7 +97,7 @@ class Viewer:
         rate_hz: maximum drawing rate (wall clock).
         force_scale: arrow length per newton of force, m/N.
         velocity_scale: arrow length per m/s of predicted COM velocity, m/(m/s).
-        follow: move the camera target with the robot base (x, y).
+        follow: keep the view centred on the robot base (see :meth:`set_camera`).
         frames: frames drawn; ``skipped``: frames dropped because the server lagged.
         t: simulation time of the last frame drawn, s.
     """
@@ -112,8 +130,10 @@ class Viewer:
         self._arrow_radius: dict[str, float] = {}
         self._load_robot()
         self._create_markers()
+        self._view_target = np.zeros(3)
+        self._floor_rotation = np.eye(3)
+        self._grid_offset: np.ndarray | None = None
         self.set_floor()
-        self._camera_target = np.zeros(3)
         self.set_camera()
 
     # ================================================================ scene setup
@@ -122,7 +142,7 @@ class Viewer:
 
     def _set_object(self, name: str, geometry, color: int, opacity: float = 1.0) -> None:
         material = mg.MeshPhongMaterial(color=color, opacity=opacity, transparent=opacity < 1.0)
-        self._channel.send(SetObject(geometry, material, Path(tuple(self._path(name).split("/")[1:]))))
+        self._channel.send(SetObject(geometry, material, _path_of(self._path(name))))
         self._created.add(name)
 
     def _set_transform(self, name: str, matrix: np.ndarray) -> None:
@@ -134,7 +154,7 @@ class Viewer:
 
     def _set_visible(self, name: str, visible: bool) -> None:
         if self._visible.get(name) != visible:
-            self._channel.send(SetProperty("visible", bool(visible), Path(tuple(self._path(name).split("/")[1:]))))
+            self._channel.send(SetProperty("visible", bool(visible), _path_of(self._path(name))))
             self._visible[name] = visible
 
     def _load_robot(self) -> None:
@@ -189,39 +209,60 @@ class Viewer:
     def set_floor(self, slope: float = 0.0, axis: str = "y") -> None:
         """Draw the floor inclined by ``slope`` rad about the world ``axis`` ("x" or "y") through the origin.
 
-        Same convention as ``backends.SimConfig.slope``. meshcat's flat grid is hidden on a slope.
+        Same convention as ``backends.SimConfig.slope``. The floor is a slab with a 0.5 m grid
+        that is re-centred under the robot as it moves (meshcat's own grid and axes are
+        hidden: they do not move with the view, see :meth:`set_camera`). The grid is made of
+        0.5 m segments: SwiftShader drops whole lines that pass behind the camera.
         """
         rot = shapes.floor_rotation(float(slope), axis)
-        thickness, size = 0.02, 40.0
-        if "floor" not in self._created:
-            self._set_object("floor", mg.Box([size, size, thickness]), COLORS["floor"], 0.55)
+        if "floor/slab" not in self._created:
+            thickness, half = 0.02, FLOOR_HALF_SIZE
+            self._set_object("floor/slab", mg.Box([2 * half, 2 * half, thickness]), COLORS["floor"])
+            self._set_transform("floor/slab", shapes.translation([0.0, 0.0, -thickness / 2 - 2e-3]))
+            vertices = shapes.grid_segments(GRID_HALF_SIZE, GRID_SPACING).astype(np.float32).T
+            grid = mg.LineSegments(mg.PointsGeometry(vertices), mg.LineBasicMaterial(color=COLORS["grid"]))
+            self._channel.send(SetObject(grid, path=_path_of(self._path("floor/grid"))))
+            self._created.add("floor/grid")
+            for name in ("Grid", "Axes"):
+                self._channel.send(SetProperty("visible", False, Path((name,))))
         pose = np.eye(4)
         pose[:3, :3] = rot
-        pose[:3, 3] = rot @ np.array([0.0, 0.0, -thickness / 2 - 1e-3])
         self._set_transform("floor", pose)
-        self._channel.send(SetProperty("visible", bool(slope == 0.0), Path(("Grid",))))
+        self._floor_rotation = rot
+        self._grid_offset = None
+        self._move_grid(self._view_target)
+
+    def _move_grid(self, point: np.ndarray) -> None:
+        """Re-centre the (finite) grid on the lattice node nearest to ``point`` (3,) projected on the floor."""
+        local = self._floor_rotation.T @ np.asarray(point, dtype=float)
+        offset = np.round(local[:2] / GRID_SPACING) * GRID_SPACING
+        if self._grid_offset is None or np.any(offset != self._grid_offset):
+            self._grid_offset = offset
+            self._set_transform("floor/grid", shapes.translation([offset[0], offset[1], 0.0]))
 
     def set_camera(self, offset: Sequence[float] = (1.3, 0.95, 0.3), target: Sequence[float] | None = None) -> None:
-        """Place the camera at ``target + offset`` (world, m) looking at ``target`` (3,).
+        """Look at ``target`` (3,) (world, m) from ``target + offset``.
 
-        ``target`` defaults to the base position at the standing pose; with :attr:`follow`,
-        the target then moves with the base in x and y.
+        ``target`` defaults to a point 0.4 m below the standing base; with :attr:`follow` it
+        then moves with the base. meshcat 0.3.2's camera always looks at the scene origin,
+        so the view is moved by translating the whole stepwise scene (:data:`ROOT`) by
+        ``-target``; the user can still orbit and zoom in the browser.
         """
         if target is None:
-            target = np.asarray(self.robot.q_stand[:3], dtype=float) * [0.0, 0.0, 0.6]
-        self._camera_target = np.asarray(target, dtype=float).copy()
-        self._camera_xy = np.zeros(2)
+            target = np.asarray(self.robot.q_stand[:3], dtype=float) - [0.0, 0.0, FOLLOW_BELOW_BASE]
+            target[:2] = 0.0
+        self._view_target = np.asarray(target, dtype=float).copy()
         dx, dy, dz = (float(v) for v in offset)
         # the camera sits in meshcat's y-up "rotated" frame: world (x, y, z) = local (x, -z, y)
         self._channel.send(SetProperty("position", [dx, dz, -dy], Path(("Cameras", "default", "rotated", "<object>"))))
-        self._move_camera(self._camera_target)
+        self._look_at(self._view_target)
 
-    def _move_camera(self, target: np.ndarray) -> None:
-        path = "/Cameras/default"
-        prefix = self._prefixes.get(path)
+    def _look_at(self, target: np.ndarray) -> None:
+        prefix = self._prefixes.get(ROOT)
         if prefix is None:
-            prefix = self._prefixes[path] = transform_prefix(path)
-        self._channel.set_transform(prefix, path, shapes.translation(target))
+            prefix = self._prefixes[ROOT] = transform_prefix(ROOT)
+        self._channel.set_transform(prefix, ROOT, shapes.translation(-np.asarray(target, dtype=float)))
+        self._view_target = np.asarray(target, dtype=float).copy()
 
     def sync(self, timeout: float = 10.0) -> bool:
         """Wait until the server has taken every command sent so far."""
@@ -282,10 +323,10 @@ class Viewer:
         self._arrow("external_force", None if external_force is None else external_force[0],
                     None if external_force is None else self.force_scale * np.asarray(external_force[1], dtype=float))
         if self.follow:
-            xy = q[:2]
-            if np.all(np.isfinite(xy)) and np.linalg.norm(xy - self._camera_xy) > 0.01:
-                self._camera_xy = xy.copy()
-                self._move_camera(self._camera_target + np.array([xy[0], xy[1], 0.0]))
+            target = q[:3] - [0.0, 0.0, FOLLOW_BELOW_BASE]
+            if np.all(np.isfinite(target)) and np.linalg.norm(target - self._view_target) > FOLLOW_DEADBAND:
+                self._look_at(target)
+                self._move_grid(target)
         self.t = float(t)
         self.frames += 1
         return True
