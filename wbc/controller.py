@@ -49,7 +49,7 @@ class WbcConfig:
     contact_kd: float = 0.0
     loop_kp: float = 400.0
     loop_kd: float = 40.0
-    spring_kd: float = 20.0  # QP-side damping of spring rates: removes the leg-spring oscillation
+    spring_kd: float = 120.0  # QP-side damping of spring rates: removes the leg-spring bounce
     rigid_springs: bool = True
     weights: QPWeights = field(default_factory=QPWeights)
 

@@ -40,7 +40,8 @@ log = logging.getLogger(__name__)
 def walking_wbc_config() -> WbcConfig:
     """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
     return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0),
-                     swing_foot=Gains(400.0, 40.0, 10.0), posture=Gains(50.0, 10.0, 0.02))
+                     swing_foot=Gains(100.0, 20.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
+                     posture=Gains(50.0, 10.0, 0.02))
 
 
 @dataclass
@@ -111,7 +112,6 @@ class WalkingController:
         if set(robot.feet) != {"left", "right"}:
             raise ValueError(f"walking needs feet 'left' and 'right', the model has {sorted(robot.feet)}")
         self.wbc = WholeBodyController(robot, cfg.wbc)
-        self.wbc.com.weight[:2] = 0.0
         self.cache = self.wbc.cache
         self.stepping = planners.Stepping3D(cfg.controller, planners.Stepping3DConfig(
             z0=cfg.z0, t_ssp=cfg.t_ssp, step_width=cfg.step_width,
@@ -284,4 +284,4 @@ class WalkingController:
                                    np.array([0.0, 0.0, com.acc]))
         self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
         # --- QP
-        return self.wbc.qp.solve(self.cache)
+        return self.wbc.qp.solve(self.cache, self.wbc.passive_torque(q, v))
