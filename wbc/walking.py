@@ -56,6 +56,7 @@ class WalkingConfig:
     z_neg: float = -0.01
     gamma: float = 0.2
     touchdown_force: float = 20.0
+    min_impact_phase: float = 0.5
     late_touchdown_phase: float = 1.0
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
@@ -118,7 +119,8 @@ class WalkingController:
             estimator=planners.EstimatorConfig(gamma=cfg.gamma)))
         self.hlip = planners.HLIPModel(cfg.z0, cfg.t_ssp)
         self.trajectories = planners.StepTrajectories(planners.StepTrajectoryConfig(z_max=cfg.z_max, z_neg=cfg.z_neg))
-        self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=0.5), cfg.first_stance)
+        self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase),
+                                        cfg.first_stance)
         self.sole = {f: self.cache.frame_id(f"{f}-sole") for f in ("left", "right")}
         self.contact_points = robot.feet
         self.ankle_motor = {f: self._ankle_motor(f) for f in ("left", "right")}

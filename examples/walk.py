@@ -1,0 +1,229 @@
+"""Walk at a commanded velocity with S2S foot placement (H-LIP or adaptive) on the TSC-QP.
+
+    python examples/walk.py                                   # E1: 0 -> 0.5 -> 1.0 m/s forward, 0.3 m/s sideways
+    python examples/walk.py --controller hlip --backend pybullet
+    python examples/walk.py --preset lateral                  # T = 0.4 s, z0 = 0.65 m, lateral plateaus
+    python examples/walk.py --payload 10 --profile 0:0:10,1.0:0:20    # E2: unknown 10 kg box
+
+Per 1 ms control tick: observe (measured state, foot contacts) -> plan (gait clock, S2S
+step from the stepping controller, output references) -> QP (torques) -> step the simulator.
+The controller always uses the nominal robot model: payloads, heavy legs, pushes, slopes
+and velocity bias are unknown to it.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from tqdm import tqdm
+
+import backends
+import planners
+import robots
+from common import TimeSeries, WallClock, finish, parser, run_dir
+from wbc.walking import WalkingConfig, WalkingController
+
+FALL_HEIGHT = 0.55  # m: pelvis below this has fallen
+FALL_TILT_DEG = 45.0
+WINDOW = 3.0  # s: velocities are measured over the last 3 s of each plateau
+PRESETS = {  # the two gaits of the paper's E1 (velocity tracking)
+    "sagittal": dict(t_ssp=0.3, z0=0.75, profile="0:0:10,0.5:0:10,1.0:0:10,0:0.3:10"),
+    "lateral": dict(t_ssp=0.4, z0=0.65, profile="0:0:10,0:0.2:10,0:0.4:10"),
+}
+
+
+def parse_profile(text: str) -> list[tuple[float, float, float]]:
+    """``"vx:vy:seconds,..."`` -> [(vx, vy, duration)]; raises ValueError naming a bad entry."""
+    out = []
+    for item in text.split(","):
+        parts = item.split(":")
+        try:
+            vx, vy, dur = (float(p) for p in parts)
+        except ValueError:
+            raise ValueError(f"bad profile entry {item!r}: expected vx:vy:seconds") from None
+        if dur <= 0:
+            raise ValueError(f"bad profile entry {item!r}: duration must be > 0")
+        out.append((vx, vy, dur))
+    return out
+
+
+class VelocityProfile:
+    """Plateaus of commanded (vx, vy) after ``t0``, changed at a limited rate (m/s^2)."""
+
+    def __init__(self, plateaus: list[tuple[float, float, float]], t0: float, rate: float) -> None:
+        self.plateaus, self.t0, self.rate = plateaus, t0, rate
+        self.ends = t0 + np.cumsum([p[2] for p in plateaus])
+        self.cmd = np.zeros(2)
+
+    def target(self, t: float) -> np.ndarray:
+        if t < self.t0:
+            return np.zeros(2)
+        k = min(int(np.searchsorted(self.ends, t, side="right")), len(self.plateaus) - 1)
+        return np.array(self.plateaus[k][:2])
+
+    def __call__(self, t: float, dt: float) -> np.ndarray:
+        step = self.target(t) - self.cmd
+        self.cmd += np.clip(step, -self.rate * dt, self.rate * dt)
+        return self.cmd.copy()
+
+
+def plateau_velocities(steps, profile: VelocityProfile) -> list[dict]:
+    """Mean velocity from foot placement over the last WINDOW s of each completed plateau.
+
+    Uses the displacement between touchdowns of the same foot (a whole P2 period), in the
+    world frame (the gait keeps its initial heading).
+    """
+    out = []
+    start = profile.t0
+    for (vx, vy, _), end in zip(profile.plateaus, profile.ends):
+        entry = {"commanded": [vx, vy], "measured": None, "error": None, "window_s": [end - WINDOW, end]}
+        sel = [s for s in steps if end - WINDOW <= s.t <= end]
+        if len(sel) >= 3 and end - WINDOW >= start:
+            first = sel[0]
+            last = next(s for s in reversed(sel) if s.stance == first.stance)
+            if last.t > first.t:
+                v = (last.foothold[:2] - first.foothold[:2]) / (last.t - first.t)
+                entry["measured"] = v.tolist()
+                entry["error"] = (v - [vx, vy]).tolist()
+        out.append(entry)
+        start = end
+    return out
+
+
+def plot(series: dict[str, np.ndarray], path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(4, 1, figsize=(10, 12), sharex=True)
+    t = series["t"]
+    ax[0].plot(t, series["v_cmd"][:, 0], "k--", label="commanded vx")
+    ax[0].plot(t, series["v_cmd"][:, 1], "k:", label="commanded vy")
+    if "step_t" in series and len(series["step_t"]) > 2:
+        st, fh = series["step_t"], series["step_foothold"]
+        v = (fh[2:, :2] - fh[:-2, :2]) / (st[2:] - st[:-2])[:, None]  # same-foot displacement
+        ax[0].plot(st[2:], v[:, 0], ".-", label="actual vx (foot placement)")
+        ax[0].plot(st[2:], v[:, 1], ".-", label="actual vy (foot placement)")
+        ax[1].plot(st, series["step_u_cmd"][:, 0], ".", label="commanded step x")
+        ax[1].plot(st, series["step_u_actual"][:, 0], "x", label="actual step x")
+        ax[1].plot(st, series["step_u_cmd"][:, 1], ".", label="commanded step y")
+        ax[1].plot(st, series["step_u_actual"][:, 1], "x", label="actual step y")
+        theta = series["step_theta_sagittal"]
+        for k, name in enumerate(["A11", "A12", "A21", "A22", "B1", "B2", "C1", "C2"]):
+            ax[2].plot(st, theta[:, k], label=name)
+    ax[0].set_ylabel("velocity (m/s)")
+    ax[1].set_ylabel("step size (m)")
+    ax[2].set_ylabel("sagittal S2S model")
+    ax[3].plot(t, series["com"][:, 2], label="COM height")
+    ax[3].set_ylabel("m")
+    ax[3].set_xlabel("time (s)")
+    for a in ax:
+        a.legend(fontsize=7, ncol=4)
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def model_vector(model: planners.S2SModel) -> np.ndarray:
+    return np.concatenate([model.A.ravel(), model.B, model.C])
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = parser("walk", __doc__.splitlines()[0], default_duration=0.0)
+    p.add_argument("--controller", default="adaptive-state", choices=planners.CONTROLLER_NAMES)
+    p.add_argument("--preset", default="sagittal", choices=sorted(PRESETS), help="gait and profile of E1")
+    p.add_argument("--profile", default=None, help="velocity plateaus vx:vy:seconds,... (default: the preset's)")
+    p.add_argument("--T", dest="t_ssp", type=float, default=None, help="step (single support) time, s")
+    p.add_argument("--z0", type=float, default=None, help="COM height, m")
+    p.add_argument("--gamma", type=float, default=0.2, help="adaptation gain (Gamma = gamma I)")
+    p.add_argument("--accel", type=float, default=0.5, help="rate limit of the velocity command, m/s^2")
+    p.add_argument("--payload", type=float, default=0.0, help="unknown box on the pelvis, kg")
+    p.add_argument("--leg-scale", type=float, default=1.0, help="unknown leg mass/inertia factor")
+    p.add_argument("--drag", default=None, help="horizontal drag on the pelvis 'Fx:Fy', ramped in over 5 s")
+    p.add_argument("--slope", type=float, default=0.0, help="floor slope about y, rad")
+    p.add_argument("--velocity-bias", type=float, default=0.0, help="bias on the forward velocity estimate, m/s")
+    args = p.parse_args(argv)
+    preset = PRESETS[args.preset]
+    t_ssp = preset["t_ssp"] if args.t_ssp is None else args.t_ssp
+    z0 = preset["z0"] if args.z0 is None else args.z0
+    try:
+        plateaus = parse_profile(args.profile or preset["profile"])
+        cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma)
+    except ValueError as err:
+        p.error(str(err))
+    if args.accel <= 0:
+        p.error(f"--accel must be > 0, got {args.accel}")
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    out = run_dir(args)
+
+    plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale)
+    nominal = robots.load(args.robot)  # the controller's model: disturbances are unknown to it
+    sim = backends.make(args.backend, plant, slope=args.slope)
+    sim.reset()
+    if args.drag:
+        fx, fy = (float(x) for x in args.drag.split(":"))
+        sim.set_external_force(backends.ramp([fx, fy, 0.0], 5.0, start=cfg.settle_time + cfg.launch_time))
+    sim.set_velocity_bias([args.velocity_bias, 0.0, 0.0])
+    walker = WalkingController(nominal, cfg)
+    profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
+    duration = args.duration or float(profile.ends[-1])
+    viewer = None
+    if args.viz:
+        import viz
+
+        viewer = viz.open_viewer(nominal, args.viz)
+        if viewer is not None:
+            viewer.set_floor(args.slope)
+
+    series = TimeSeries()
+    feet = nominal.feet
+    fell, n_recorded = False, 0
+    clock = WallClock()
+    for _ in tqdm(range(int(round(duration / sim.control_dt))), desc=f"walk {args.controller}/{args.backend}",
+                  leave=False, mininterval=2.0):
+        state = sim.measured_state()                                            # observe
+        contacts = sim.contacts()
+        foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in feet.items()}
+        v_cmd = profile(state.t, sim.control_dt)
+        res = walker.update(state.t, state.q, state.v, foot_force, tuple(v_cmd))  # plan + QP
+        sim.step(res.tau)                                                       # simulate
+        true = sim.state()
+        series.add(t=state.t, q=true.q, com=walker.cache.com, v_cmd=v_cmd, u_cmd=walker.u_cmd, solved=res.solved,
+                   x_sagittal=walker.x_now[0], x_lateral=walker.x_now[1])
+        for s in walker.steps[n_recorded:]:
+            series.add(step_t=s.t, step_u_cmd=s.u_cmd, step_u_actual=s.u_actual, step_foothold=s.foothold,
+                       step_x_sagittal=s.x_sagittal, step_x_lateral=s.x_lateral,
+                       step_theta_sagittal=model_vector(walker.stepping.sagittal.model(s.stance)))
+        n_recorded = len(walker.steps)
+        if viewer is not None:
+            viewer.update(state.t, true.q, com=walker.cache.com, footholds=[s.foothold for s in walker.steps[-8:]],
+                          target_foothold=walker.swing_target, swing_ref=walker.swing_ref)
+        tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
+        if true.q[2] < FALL_HEIGHT or tilt > FALL_TILT_DEG:
+            fell = True
+            logging.warning("robot fell at t = %.2f s (pelvis %.2f m, tilt %.0f deg)", true.t, true.q[2], tilt)
+            break
+    wall = clock.elapsed()
+    sim_time = float(sim.time)
+    plateaus_out = plateau_velocities(walker.steps, profile)
+    summary = {
+        "robot": args.robot, "backend": args.backend, "controller": args.controller, "fell": fell,
+        "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall,
+        "ticks": len(series.columns["t"]), "qp_failures": int(walker.wbc.qp.failures),
+        "t_ssp": t_ssp, "z0": z0, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
+        "slope_rad": args.slope, "drag": args.drag, "velocity_bias": args.velocity_bias,
+        "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,
+        "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,
+        "plateaus": plateaus_out,
+    }
+    sim.close()
+    if viewer is not None:
+        viewer.close()
+    summary = finish(out, summary, series, plot)
+    for pl in plateaus_out:
+        print(f"  plateau {pl['commanded']}: measured {pl['measured']} error {pl['error']}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
