@@ -92,8 +92,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     robot = robots.load(args.robot)
     sim = backends.make(args.backend, robot)
-    sim.reset()
     ctrl = WholeBodyController(robot)
+    q0 = ctrl.equilibrium_configuration(robot.q_stand)  # springs loaded as at rest
+    sim.reset(q0)
+    ctrl.reset_references(q0)
     direction = np.array([*DIRECTIONS[args.push_direction], 0.0])
     push = backends.pulse(args.push * direction, args.push_at, args.push_for)
     sim.set_external_force(push)
@@ -104,7 +106,7 @@ def main(argv: list[str] | None = None) -> dict:
         viewer = viz.open_viewer(robot, args.viz)
 
     com0 = ctrl.com.target.copy()
-    z0 = robot.q_stand[2]
+    z0 = q0[2]
     series = TimeSeries()
     ticks = int(round(args.duration / sim.control_dt))
     clock = WallClock()

@@ -159,12 +159,12 @@ def main(argv: list[str] | None = None) -> dict:
     plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale)
     nominal = robots.load(args.robot)  # the controller's model: disturbances are unknown to it
     sim = backends.make(args.backend, plant, slope=args.slope)
-    sim.reset()
+    walker = WalkingController(nominal, cfg)
+    sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
     if args.drag:
         fx, fy = (float(x) for x in args.drag.split(":"))
         sim.set_external_force(backends.ramp([fx, fy, 0.0], 5.0, start=cfg.settle_time + cfg.launch_time))
     sim.set_velocity_bias([args.velocity_bias, 0.0, 0.0])
-    walker = WalkingController(nominal, cfg)
     profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
     duration = args.duration or float(profile.ends[-1])
     viewer = None

@@ -133,7 +133,8 @@ def build_model(desc: RobotDescription, sources: list[str], variant: Variant, st
     add_frames(model, desc)
     q_stand = pin.neutral(model)
     q_stand[:7] = desc.base_pose
-    rm = RobotModel(desc.name, desc, mjcf_path, urdf_path, model, [], q_stand, cache_dir=folder)
+    rm = RobotModel(desc.name, desc, mjcf_path, urdf_path, model, [], q_stand, cache_dir=folder,
+                    stand_free_joints=list(stand_free_joints))
     for name, angle in desc.keyframe.items():
         q_stand[rm.joint_q_index(name)] = angle
     rm.loop_constraints = loop_constraint_models(model, desc)

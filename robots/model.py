@@ -44,6 +44,7 @@ class RobotModel:
     loop_constraints: list
     q_stand: np.ndarray
     cache_dir: str = ""
+    stand_free_joints: list[str] = field(default_factory=list)
     _data: pin.Data | None = field(default=None, repr=False)
 
     # ---------------------------------------------------------------- names
@@ -180,6 +181,20 @@ class RobotModel:
         fixed = set(self.actuated_joints + self.spring_joints if fixed_joints is None else fixed_joints)
         free = [self.joint_v_index(j) for j in self.passive_joints if j not in fixed]
         return kinematics.solve_least_squares(self.model, q, self.loop_residual, free, self.loop_jacobian)
+
+    def stand_on_floor(self, q: np.ndarray) -> np.ndarray:
+        """q (nq,) with loops closed and every contact point on the floor (z = 0).
+
+        Moves the base height, the passive joints other than springs, and the joints the
+        standing pose is solved with (e.g. knees and ankles); keeps springs and the rest.
+        """
+        from .build import solve_standing
+
+        free = [j for j in self.passive_joints if j not in self.spring_joints] + self.stand_free_joints
+        q_out, res = solve_standing(self.model, self.description, free, q, self.loop_residual, self.loop_jacobian)
+        if res > 1e-6:
+            raise RuntimeError(f"{self.name}: could not put the feet on the floor (residual {res:.2e} m)")
+        return q_out
 
     def random_configuration(self, rng: np.random.Generator, spread: float = 0.3) -> np.ndarray:
         """A loop-consistent random configuration near standing (nq,).

@@ -37,10 +37,8 @@ class Gains:
 class WbcConfig:
     """Gains and weights of the whole-body controller (SI units, per task)."""
 
-    # Modest COM/base gains: the controller holds the springs rigid, so stiffer gains
-    # excite the leg-spring mode (~10 Hz on Cassie) and the stance oscillates.
-    com: Gains = field(default_factory=lambda: Gains(40.0, 8.0, 10.0))
-    base_orientation: Gains = field(default_factory=lambda: Gains(60.0, 10.0, 5.0))
+    com: Gains = field(default_factory=lambda: Gains(100.0, 20.0, 10.0))
+    base_orientation: Gains = field(default_factory=lambda: Gains(200.0, 30.0, 5.0))
     swing_foot: Gains = field(default_factory=lambda: Gains(400.0, 40.0, 10.0))
     swing_foot_orientation: Gains = field(default_factory=lambda: Gains(200.0, 20.0, (0.05, 1.0, 0.05)))
     posture: Gains = field(default_factory=lambda: Gains(50.0, 10.0, 0.01))
@@ -72,8 +70,10 @@ class WholeBodyController:
         self.cache.update(robot.q_stand, np.zeros(model.nv))
         constraints = [LoopClosure(lc.name, f"{lc.name}-a", f"{lc.name}-b", cfg.loop_kp, cfg.loop_kd)
                        .with_basis_from(self.cache) for lc in robot.loops]
+        self.springs: JointLock | None = None
         if cfg.rigid_springs and robot.spring_joints:
-            constraints.append(JointLock(model, robot.spring_joints, kd=cfg.spring_kd, name="springs"))
+            self.springs = JointLock(model, robot.spring_joints, kd=cfg.spring_kd, name="springs")
+            constraints.append(self.springs)
         self.contacts: dict[str, Contact] = {}
         for foot, points in robot.feet.items():
             fmin = cfg.contact_min_force / max(len(points), 1)
@@ -118,6 +118,31 @@ class WholeBodyController:
         self.base_orientation.set_reference(self.cache.placement(fid).rotation.copy(), np.zeros(3), np.zeros(3))
         self.posture.set_reference(q[self.posture.iq].copy())
         self.qp.tau_prev[:] = 0.0
+
+    def equilibrium_configuration(self, q: np.ndarray, iterations: int = 6) -> np.ndarray:
+        """q (nq,) with the springs deflected as they are at rest under this controller.
+
+        The controller holds the springs rigid; a robot started with unloaded springs sags
+        and bounces until they carry the load. This deflects each spring by the torque the
+        QP asks of it (``q_s = q_ref - lambda_s / K``) and puts the feet back on the floor,
+        a few times over. Call before :meth:`reset_references` and the simulator reset.
+        """
+        if self.springs is None:
+            return q.copy()
+        stiffness = self.robot.spring_stiffness
+        idx = [self.robot.joint_q_index(j) for j in self.robot.spring_joints]
+        ref = np.array([j.spring_ref for j in self.robot.description.springs])
+        q = q.copy()
+        for _ in range(iterations):
+            self.reset_references(q)
+            self.cache.update(q, np.zeros(self.robot.model.nv))
+            res = self.qp.solve(self.cache)
+            if not res.solved:
+                raise RuntimeError(f"equilibrium: QP failed ({res.status})")
+            q[idx] = ref - res.constraint_forces[self.springs.name] / stiffness  # lambda = -K (q - ref)
+            q = self.robot.stand_on_floor(q)
+        self.qp.tau_prev[:] = 0.0
+        return q
 
     def set_stance(self, stance: set[str]) -> None:
         """Feet in contact; the others get their swing tasks."""

@@ -71,6 +71,7 @@ class QPResult:
     solved: bool
     status: str
     timings: dict[str, float] = field(default_factory=dict)
+    constraint_forces: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 class TaskSpaceQP:
@@ -239,5 +240,9 @@ class TaskSpaceQP:
         for c in self.contacts:
             forces[c.name] = np.array(c.point_forces(f[col:col + c.dim]))
             col += c.dim
+        lam, col = {}, self.i_lam.start
+        for c in self.constraints:
+            lam[c.name] = x[col:col + c.dim].copy() if ok else np.zeros(c.dim)
+            col += c.dim
         return QPResult(tau, vdot, forces, ok, self.solver.status,
-                        {"assemble": t1 - t0, "solve": t2 - t1})
+                        {"assemble": t1 - t0, "solve": t2 - t1}, lam)

@@ -60,7 +60,7 @@ class WalkingConfig:
     late_touchdown_phase: float = 1.0
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
-    settle_time: float = 1.0
+    settle_time: float = 0.5
     launch_time: float = 1.0
     launch_offset: float = 0.06  # m: COM outside the stance sole at lift-off (half the orbit's 0.15)
     wbc: WbcConfig = field(default_factory=walking_wbc_config)
