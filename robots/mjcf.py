@@ -49,7 +49,10 @@ def to_mjcf(desc: RobotDescription, timestep: float = 0.0005, floor_tilt: float 
     """
     root = ET.Element("mujoco", model=desc.name)
     ET.SubElement(root, "compiler", angle="radian", autolimits="true", boundmass="1e-6", boundinertia="1e-10")
-    ET.SubElement(root, "option", timestep=f"{timestep:g}", integrator="implicitfast")
+    # elliptic friction cones with impratio 10: MuJoCo's defaults (pyramidal, 1) let a loaded
+    # foot creep sideways at ~0.1 m/s at 60 % of the friction limit
+    ET.SubElement(root, "option", timestep=f"{timestep:g}", integrator="implicitfast", cone="elliptic",
+                  impratio="10")
     default = ET.SubElement(root, "default")
     ET.SubElement(default, "geom", contype="0", conaffinity="0", friction=f"{desc.friction:g} 0.005 0.0001")
     asset = ET.SubElement(root, "asset")

@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 
 def walking_wbc_config() -> WbcConfig:
     """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
-    return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0),
+    return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0), contact_kd=100.0,
                      swing_foot=Gains(100.0, 20.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
                      posture=Gains(50.0, 10.0, 0.02))
 
@@ -52,11 +52,17 @@ class WalkingConfig:
     z0: float = 0.75
     t_ssp: float = 0.3
     step_width: float = 0.3
+    step_limits: planners.StepLimits = field(default_factory=planners.StepLimits)
+    # Stepping feedback: LQR (Q = I, R = 10). The deadbeat gain drives the lateral P2 orbit of the
+    # simulated Cassie unstable (steps grow until they saturate); LQR settles (see README).
+    gain: str = "lqr"
     z_max: float = 0.2
     z_neg: float = -0.01
     gamma: float = 0.2
+    estimator: planners.EstimatorConfig | None = None  # overrides gamma (e.g. RLS, dead zone, clipping)
     touchdown_force: float = 20.0
     min_impact_phase: float = 0.5
+    step_freeze_phase: float = 1.0  # past this phase the planned step is held (1: re-plan until touchdown)
     late_touchdown_phase: float = 1.0
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
@@ -115,8 +121,8 @@ class WalkingController:
         self.wbc = WholeBodyController(robot, cfg.wbc)
         self.cache = self.wbc.cache
         self.stepping = planners.Stepping3D(cfg.controller, planners.Stepping3DConfig(
-            z0=cfg.z0, t_ssp=cfg.t_ssp, step_width=cfg.step_width,
-            estimator=planners.EstimatorConfig(gamma=cfg.gamma)))
+            z0=cfg.z0, t_ssp=cfg.t_ssp, step_width=cfg.step_width, limits=cfg.step_limits, gain=cfg.gain,
+            estimator=cfg.estimator or planners.EstimatorConfig(gamma=cfg.gamma)))
         self.hlip = planners.HLIPModel(cfg.z0, cfg.t_ssp)
         self.trajectories = planners.StepTrajectories(planners.StepTrajectoryConfig(z_max=cfg.z_max, z_neg=cfg.z_neg))
         self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase),
@@ -139,6 +145,7 @@ class WalkingController:
         self._started = False
         self._t_start: float | None = None
         self._t_settle: float | None = None
+        self._step_planned = False
 
     # ------------------------------------------------------------------ launch
     def _begin_launch(self, t: float, base_rot: np.ndarray) -> None:
@@ -255,6 +262,7 @@ class WalkingController:
             self.steps.append(StepRecord(t, ended.value, x_sag, x_lat, self.u_cmd.copy(), u_act, new))
             self._set_stance(self.clock.stance)
             self._start_step(t)
+            self._step_planned = False
             x_sag, x_lat = self.s2s_state()
         stance = self.clock.stance
         t_step = t - self.clock.step_start
@@ -263,7 +271,9 @@ class WalkingController:
         self.x_now[:] = (x_sag, x_lat)
         self.x_pre[0] = self.hlip.predict_pre_impact(x_sag, t_step)
         self.x_pre[1] = self.hlip.predict_pre_impact(x_lat, t_step)
-        self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance, v_des)
+        if tau < cfg.step_freeze_phase or not self._step_planned:
+            self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance, v_des)
+            self._step_planned = True
         # --- output references
         ps = self.cache.placement(self.sole[stance.value]).translation
         rz = rot_z(self.heading)
