@@ -30,6 +30,7 @@ class RecordingChannel:
         self.pending = 0
 
     def send_raw(self, kind, path, payload):
+        kind, path = (x.decode() if isinstance(x, bytes) else x for x in (kind, path))
         self.commands.append((kind, path, umsgpack.unpackb(payload)))
         return True
 
@@ -42,6 +43,12 @@ class RecordingChannel:
 
     def drain(self):
         return self.pending
+
+    def flush(self):
+        return True
+
+    def discard(self):
+        pass
 
     def sync(self, timeout=10.0):
         return True
@@ -93,6 +100,11 @@ def test_arrow_tip_and_axis():
         # the unit shaft spans start .. start + (|vec| - head) along d
         np.testing.assert_allclose((shaft @ [0, -0.5, 0, 1])[:3], start, atol=1e-12)
         np.testing.assert_allclose((shaft @ [0, 0.5, 0, 1])[:3], start + d * (np.linalg.norm(vec) - 0.05), atol=1e-12)
+    for d in rng.normal(size=(20, 3)):
+        r = shapes.rotation_y_to(d)
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0)
+        np.testing.assert_allclose(r[:, 1], d / np.linalg.norm(d), atol=1e-12)
     r = shapes.rotation_y_to([0.0, -1.0, 0.0])
     np.testing.assert_allclose(r @ [0, 1, 0], [0, -1, 0])
     assert shapes.arrow_transforms(np.zeros(3), np.zeros(3), 0.05) is None
@@ -169,6 +181,14 @@ def test_markers_shown_when_given_hidden_when_left_out(recorded, cassie):
     channel.clear()
     viewer.update(0.2, q, com=com, footholds=[[0, 0.1, 0]], force=True)
     assert not [c for c in channel.commands if c[0] == "set_property"]  # visibility sent on change only
+    assert channel.last("set_transform", f"{ROOT}/com") is None       # unchanged marker: not re-sent
+    # a zero force hides its arrow; the same push again shows it without re-placing it
+    viewer.update(0.25, q, external_force=(q[:3], np.array([0.0, 100.0, 0.0])), force=True)
+    assert visible("external_force") is True
+    viewer.update(0.3, q, external_force=(q[:3], np.zeros(3)), force=True)
+    assert visible("external_force") is False
+    viewer.update(0.4, q, external_force=(q[:3], np.array([0.0, 100.0, 0.0])), force=True)
+    assert visible("external_force") is True
 
 
 def test_floor_slope_and_bad_input(recorded, cassie):
@@ -261,17 +281,82 @@ def test_server_stops_when_its_parent_is_killed():
     pytest.fail("the meshcat server outlived its killed parent by 10 s")
 
 
-def test_channel_pipelines_without_waiting():
+@pytest.mark.parametrize("batch", [False, True])
+def test_channel_pipelines_without_waiting(batch):
+    from meshcat.commands import SetProperty
+    from meshcat.path import Path
+
+    from viz.channel import probe
     from viz.server import start_server
 
     server = start_server()
     try:
-        channel = Channel(server.zmq_url)
+        web_url, batches = probe(server.zmq_url)
+        assert web_url == server.web_url and batches  # a stepwise server takes batches
+        channel = Channel(server.zmq_url, batch=batch)
         prefix = transform_prefix("/meshcat/x")
-        for i in range(500):
-            assert channel.set_transform(prefix, "/meshcat/x", np.eye(4))
-        assert channel.pending > 0
+        for frame in range(50):
+            for i in range(10):
+                channel.set_transform(prefix, "/meshcat/x", shapes.translation([frame, i, 0.0]))
+            assert channel.flush()
+        channel.send(SetProperty("visible", False, Path(("meshcat", "x"))))
+        assert channel.pending == 500
         assert channel.sync(10.0) and channel.pending == 0
         channel.close()
+        # the server applied the commands in order: its scene holds the last transform and the property
+        import zmq
+
+        req = zmq.Context.instance().socket(zmq.REQ)
+        req.setsockopt(zmq.LINGER, 0)
+        req.connect(server.zmq_url)
+        req.send(b"get_scene")
+        assert req.poll(10_000)
+        html = req.recv().decode()
+        req.close()
+        import base64
+        import re
+
+        blobs = [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r"octet-binary;base64,([A-Za-z0-9+/=]+)", html)]
+        transforms = [b for b in blobs if b.get("type") == "set_transform" and b["path"] == "/meshcat/x"]
+        assert transforms and np.allclose(np.array(transforms[-1]["matrix"]).reshape(4, 4).T[:3, 3], [49, 9, 0])
+        assert any(b.get("type") == "set_property" and b["value"] is False for b in blobs)
     finally:
         server.stop()
+
+
+def test_batch_framing_round_trip():
+    from viz.channel import pack_batch, unpack_batch
+
+    commands = [(b"set_transform", b"/meshcat/a", b"\x00" * 5), (b"set_object", b"/m" * 40, bytes(range(256)) * 300),
+                (b"delete", b"", b"")]
+    assert unpack_batch(pack_batch(commands)) == commands
+
+
+STOCK_SERVER = """
+from meshcat.servers import zmqserver
+class Bridge(zmqserver.ZMQWebSocketBridge):  # meshcat's own server, HTTP on loopback only
+    def make_app(self):
+        app = super().make_app()
+        listen = app.listen
+        app.listen = lambda port, **kw: listen(port, address="127.0.0.1", **kw)
+        return app
+b = Bridge()
+print("zmq_url=" + b.zmq_url, flush=True)
+b.run()
+"""
+
+
+def test_viewer_on_a_stock_meshcat_server(cassie, capsys):
+    proc = subprocess.Popen([sys.executable, "-c", STOCK_SERVER], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+    try:
+        zmq_url = proc.stdout.readline().strip().split("=", 1)[1]
+        viewer = viz.open_viewer(cassie, zmq_url)
+        assert viewer is not None, capsys.readouterr().out
+        assert not viewer._channel.batch  # no batches: one message per command
+        assert viewer.update(0.0, cassie.q_stand, com=cassie.com(cassie.q_stand), force=True)
+        assert viewer.sync(10.0)
+        viewer.close()
+    finally:
+        proc.kill()
+        proc.wait(10)

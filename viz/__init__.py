@@ -50,17 +50,17 @@ def open_viewer(robot, target: str = "new", rate_hz: float = 30.0) -> "Viewer | 
     try:
         from meshcat.servers import zmqserver  # noqa: F401  (fails early if meshcat is broken)
 
-        from .channel import Channel, request_web_url
+        from .channel import Channel, probe
         from .server import start_server
         from .viewer import Viewer
 
         if target in (None, "", "new"):
             server = start_server()
-            zmq_url, web_url = server.zmq_url, server.web_url
+            zmq_url = server.zmq_url
         else:
             zmq_url = target
-            web_url = request_web_url(zmq_url)
-        viewer = Viewer(robot, Channel(zmq_url), web_url, zmq_url, rate_hz=rate_hz, server=server)
+        web_url, batch = probe(zmq_url)
+        viewer = Viewer(robot, Channel(zmq_url, batch=batch), web_url, zmq_url, rate_hz=rate_hz, server=server)
         if not viewer.sync(timeout=30.0):
             raise RuntimeError(f"the meshcat server at {zmq_url} did not take the robot's geometry")
     except Exception as exc:  # the run must go on without a viewer

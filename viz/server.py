@@ -9,7 +9,9 @@ every interface and the child outlives a parent that is killed. This launcher
 * stops the server when the process that started it is gone (it polls its parent id), so a
   killed simulation never leaves a server behind;
 * keeps the child's output off pipes nobody reads (it goes to ``os.devnull`` once the two
-  address lines are printed).
+  address lines are printed);
+* takes, besides meshcat's own commands, a batch of them in one ZMQ message
+  (:data:`viz.channel.BATCH`), each handed to meshcat's handler in order, with one reply.
 
 Run as ``python viz/server.py --parent PID``; :func:`start_server` does that.
 """
@@ -99,12 +101,34 @@ def _serve(parent: int) -> None:
     import tornado.ioloop
     from meshcat.servers import zmqserver
 
+    from viz.channel import BATCH, HELLO, HELLO_REPLY, unpack_batch
+
+    class _Mute:
+        """Stands in for the REP socket while a batch runs: one reply per batch, not per command."""
+
+        def send(self, *args, **kwargs) -> None:
+            pass
+
     class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
         def make_app(self):
             app = super().make_app()
             listen = app.listen
             app.listen = lambda port, **kw: listen(port, address=self.host, **kw)
             return app
+
+        def handle_zmq(self, frames):
+            if frames[0] == HELLO:
+                self.zmq_socket.send(HELLO_REPLY)
+            elif frames[0] == BATCH and len(frames) == 3:
+                socket, self.zmq_socket = self.zmq_socket, _Mute()
+                try:
+                    for command in unpack_batch(frames[2]):
+                        super().handle_zmq(list(command))
+                finally:
+                    self.zmq_socket = socket
+                socket.send(b"ok")
+            else:
+                super().handle_zmq(frames)
 
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 2)  # meshcat logs "Port in use" and every websocket open/close on stderr
@@ -126,6 +150,8 @@ def _serve(parent: int) -> None:
 
 if __name__ == "__main__":
     import argparse
+
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # for viz.channel
 
     p = argparse.ArgumentParser(description="meshcat server bound to 127.0.0.1 (see viz/server.py)")
     p.add_argument("--parent", type=int, default=os.getppid(), help="stop when this process is gone")

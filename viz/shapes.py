@@ -21,16 +21,19 @@ def translation(p: np.ndarray) -> np.ndarray:
 
 
 def rotation_y_to(direction: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation taking the unit y axis onto the unit vector ``direction`` (3,)."""
-    d = np.asarray(direction, dtype=float)
-    d = d / np.linalg.norm(d)
-    y = np.array([0.0, 1.0, 0.0])
-    c = float(y @ d)
-    if c < -1.0 + 1e-12:  # opposite: half turn about x
+    """(3, 3) rotation taking the unit y axis onto the unit vector ``direction`` (3,).
+
+    The shortest-arc rotation (axis ``y x d``), written out: ``I + K + K^2 / (1 + d_y)``.
+    """
+    dx, dy, dz = (float(v) for v in direction)
+    n = (dx * dx + dy * dy + dz * dz) ** 0.5
+    dx, dy, dz = dx / n, dy / n, dz / n
+    if dy < -1.0 + 1e-12:  # opposite: half turn about x
         return np.diag([1.0, -1.0, -1.0])
-    k = np.cross(y, d)
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + kx + kx @ kx / (1.0 + c)
+    a = 1.0 / (1.0 + dy)
+    return np.array([[1.0 - a * dx * dx, dx, -a * dx * dz],
+                     [-dx, dy, -dz],
+                     [-a * dx * dz, dz, 1.0 - a * dz * dz]])
 
 
 def arrow_transforms(start: np.ndarray, vector: np.ndarray, head_length: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -44,18 +47,20 @@ def arrow_transforms(start: np.ndarray, vector: np.ndarray, head_length: float) 
     """
     start = np.asarray(start, dtype=float)
     vector = np.asarray(vector, dtype=float)
-    length = float(np.linalg.norm(vector))
+    length = float(np.sqrt(vector @ vector))
     if not np.isfinite(length) or length < MIN_ARROW_LENGTH:
         return None
-    rot = rotation_y_to(vector / length)
+    rot = rotation_y_to(vector)
+    axis = rot[:, 1]
     head = min(head_length, length)
     shaft_length = max(length - head, 1e-6)
     shaft = np.eye(4)
-    shaft[:3, :3] = rot @ np.diag([1.0, shaft_length, 1.0])
-    shaft[:3, 3] = start + rot[:, 1] * shaft_length / 2
+    shaft[:3, :3] = rot
+    shaft[:3, 1] *= shaft_length
+    shaft[:3, 3] = start + axis * (shaft_length / 2)
     tip = np.eye(4)
     tip[:3, :3] = rot * (head / head_length)
-    tip[:3, 3] = start + rot[:, 1] * (length - head / 2)
+    tip[:3, 3] = start + axis * (length - head / 2)
     return shaft, tip
 
 

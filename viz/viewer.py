@@ -122,12 +122,15 @@ class Viewer:
         self._data = robot.model.createData()  # never the controller's robot.data
         self._last_draw = -np.inf
         self._visible: dict[str, bool] = {}
-        self._prefixes: dict[str, bytes] = {}
+        self._targets: dict[str, tuple[bytes, bytes]] = {}  # name -> (msgpack prefix, path)
         self._created: set[str] = set()
         self._lagging = False
         self._closed = False
         self._bodies: list[tuple[int, str]] = []
         self._arrow_radius: dict[str, float] = {}
+        self._force_arrows: dict[str, str] = {}
+        self._placed: dict[str, tuple] = {}  # marker -> the inputs it was last placed from
+        self._arrow_ok: dict[str, bool] = {}  # arrow -> long enough to draw
         self._load_robot()
         self._create_markers()
         self._view_target = np.zeros(3)
@@ -145,12 +148,13 @@ class Viewer:
         self._channel.send(SetObject(geometry, material, _path_of(self._path(name))))
         self._created.add(name)
 
-    def _set_transform(self, name: str, matrix: np.ndarray) -> None:
-        path = self._path(name)
-        prefix = self._prefixes.get(path)
-        if prefix is None:
-            prefix = self._prefixes[path] = transform_prefix(path)
-        self._channel.set_transform(prefix, path, matrix)
+    def _set_transform(self, name: str, matrix: np.ndarray, absolute: bool = False) -> None:
+        """Send the transform of ``ROOT/name`` (or of the path ``name`` itself if ``absolute``)."""
+        target = self._targets.get(name)
+        if target is None:
+            path = name if absolute else self._path(name)
+            target = self._targets[name] = (transform_prefix(path), path.encode())
+        self._channel.set_transform(target[0], target[1], matrix)
 
     def _set_visible(self, name: str, visible: bool) -> None:
         if self._visible.get(name) != visible:
@@ -231,6 +235,7 @@ class Viewer:
         self._floor_rotation = rot
         self._grid_offset = None
         self._move_grid(self._view_target)
+        self._channel.flush()
 
     def _move_grid(self, point: np.ndarray) -> None:
         """Re-centre the (finite) grid on the lattice node nearest to ``point`` (3,) projected on the floor."""
@@ -256,12 +261,10 @@ class Viewer:
         # the camera sits in meshcat's y-up "rotated" frame: world (x, y, z) = local (x, -z, y)
         self._channel.send(SetProperty("position", [dx, dz, -dy], Path(("Cameras", "default", "rotated", "<object>"))))
         self._look_at(self._view_target)
+        self._channel.flush()
 
     def _look_at(self, target: np.ndarray) -> None:
-        prefix = self._prefixes.get(ROOT)
-        if prefix is None:
-            prefix = self._prefixes[ROOT] = transform_prefix(ROOT)
-        self._channel.set_transform(prefix, ROOT, shapes.translation(-np.asarray(target, dtype=float)))
+        self._set_transform(ROOT, shapes.translation(-np.asarray(target, dtype=float)), absolute=True)
         self._view_target = np.asarray(target, dtype=float).copy()
 
     def sync(self, timeout: float = 10.0) -> bool:
@@ -310,41 +313,60 @@ class Viewer:
         q = np.asarray(q, dtype=float)
         if q.shape != (self._model.nq,):
             raise ValueError(f"q must have shape ({self._model.nq},), got {q.shape}")
-        pin.framesForwardKinematics(self._model, self._data, q)
-        oMf = self._data.oMf
-        for fid, name in self._bodies:
-            self._set_transform(name, oMf[fid].homogeneous)
-        self._point("com", com)
-        self._point("swing_ref", swing_ref)
-        self._disc("target_foothold", target_foothold)
-        self._footholds(footholds)
-        self._predicted(predicted_state)
-        self._forces(contact_forces)
-        self._arrow("external_force", None if external_force is None else external_force[0],
-                    None if external_force is None else self.force_scale * np.asarray(external_force[1], dtype=float))
-        if self.follow:
-            target = q[:3] - [0.0, 0.0, FOLLOW_BELOW_BASE]
-            if np.all(np.isfinite(target)) and np.linalg.norm(target - self._view_target) > FOLLOW_DEADBAND:
-                self._look_at(target)
-                self._move_grid(target)
+        try:
+            pin.framesForwardKinematics(self._model, self._data, q)
+            oMf = self._data.oMf
+            for fid, name in self._bodies:
+                self._set_transform(name, oMf[fid].homogeneous)
+            self._point("com", com)
+            self._point("swing_ref", swing_ref)
+            self._disc("target_foothold", target_foothold)
+            self._footholds(footholds)
+            self._predicted(predicted_state)
+            self._forces(contact_forces)
+            self._arrow("external_force", None if external_force is None else external_force[0],
+                        None if external_force is None else self.force_scale * np.asarray(external_force[1], dtype=float))
+            if self.follow:
+                target = q[:3] - [0.0, 0.0, FOLLOW_BELOW_BASE]
+                if np.all(np.isfinite(target)) and np.linalg.norm(target - self._view_target) > FOLLOW_DEADBAND:
+                    self._look_at(target)
+                    self._move_grid(target)
+            self._channel.flush()
+        except Exception:
+            self._channel.discard()
+            self._visible.clear()  # some visibility changes and placements were never sent
+            self._placed.clear()
+            raise
         self.t = float(t)
         self.frames += 1
         return True
+
+    def _unchanged(self, name: str, *values: np.ndarray) -> bool:
+        """True if ``name`` was last placed from the same ``values``; else remember them."""
+        key = tuple(float(x) for v in values for x in np.asarray(v).reshape(-1))
+        if self._placed.get(name) == key:
+            return True
+        self._placed[name] = key
+        return False
 
     def _point(self, name: str, p: Point | None) -> None:
         if p is None or not np.all(np.isfinite(p)):
             self._set_visible(name, False)
             return
-        self._set_transform(name, shapes.translation(np.asarray(p, dtype=float)[:3]))
+        p = np.asarray(p, dtype=float)[:3]
+        if not self._unchanged(name, p):
+            self._set_transform(name, shapes.translation(p))
         self._set_visible(name, True)
 
     def _disc(self, name: str, p: Point | None) -> None:
         if p is None or not np.all(np.isfinite(p)):
             self._set_visible(name, False)
             return
-        pose = _Y_TO_Z.copy()
-        pose[:3, 3] = np.asarray(p, dtype=float)[:3]
-        self._set_transform(name, pose)
+        p = np.asarray(p, dtype=float)[:3]
+        if not self._unchanged(name, p):
+            pose = _Y_TO_Z.copy()
+            pose[:3, 3] = p
+            self._set_transform(name, pose)
         self._set_visible(name, True)
 
     def _footholds(self, points: Sequence[Point] | None) -> None:
@@ -375,23 +397,28 @@ class Viewer:
     def _forces(self, forces: Mapping[str, tuple[Point, Point]] | None) -> None:
         forces = forces or {}
         for name, (point, f) in forces.items():
-            key = f"contact_forces/{name}"
-            if f"{key}/shaft" not in self._created:
+            key = self._force_arrows.get(name)
+            if key is None:
+                key = self._force_arrows[name] = f"contact_forces/{name}"
                 self._make_arrow(key, COLORS["contact_forces"], 0.008)
             self._arrow(key, point, self.force_scale * np.asarray(f, dtype=float))
-        for key in {n.rsplit("/", 1)[0] for n in self._created if n.startswith("contact_forces/")}:
-            if key.split("/", 1)[1] not in forces:
-                self._set_visible(key, False)
+        if len(forces) != len(self._force_arrows):
+            for name, key in self._force_arrows.items():
+                if name not in forces:
+                    self._set_visible(key, False)
 
     def _arrow(self, name: str, start: Point | None, vector: np.ndarray | None) -> None:
-        placed = None if start is None or vector is None else shapes.arrow_transforms(
-            np.asarray(start, dtype=float), vector, self._head_length(self._arrow_radius[name]))
-        if placed is None:
+        if start is None or vector is None:
             self._set_visible(name, False)
             return
-        self._set_transform(f"{name}/shaft", placed[0])
-        self._set_transform(f"{name}/head", placed[1])
-        self._set_visible(name, True)
+        if not self._unchanged(name, start, vector):
+            placed = shapes.arrow_transforms(np.asarray(start, dtype=float), vector,
+                                             self._head_length(self._arrow_radius[name]))
+            self._arrow_ok[name] = placed is not None
+            if placed is not None:
+                self._set_transform(f"{name}/shaft", placed[0])
+                self._set_transform(f"{name}/head", placed[1])
+        self._set_visible(name, self._arrow_ok[name])
 
     # ================================================================ teardown
     def close(self) -> None:
