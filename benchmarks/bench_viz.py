@@ -2,7 +2,7 @@
 
 The loop, per 1 ms tick: MuJoCo steps (the MJCF's own time step, reset to keyframe 0, a
 joint PD on the motors holding the standing pose plus a 1 Hz, 0.05 rad sway so that every body
-moves), the MuJoCo state converted to Pinocchio's
+moves, and a spring-damper harness on the pelvis so that it stays up), the MuJoCo state converted to Pinocchio's
 ``q``, Pinocchio forward kinematics and centre of mass, and the viewer's inputs (COM, the
 contact points with a force each, footholds, swing reference, predicted state, a push),
 computed in both kinds of run.
@@ -56,13 +56,24 @@ class Loop:
         self.act_q = m.jnt_qposadr[joints]
         self.act_v = m.jnt_dofadr[joints]
         self.gear = m.actuator_gear[:, 0]
+        self.pelvis = m.jnt_bodyid[0]  # the free joint's body
         self.contact_frames = [(c.name, robot.model.getFrameId(c.name)) for c in robot.contacts]
 
     def reset(self) -> None:
         mujoco.mj_resetDataKeyframe(self.mj_model, self.mj_data, 0)
         mujoco.mj_forward(self.mj_model, self.mj_data)
         self.q_ref = self.mj_data.qpos[self.act_q].copy()
+        self._pos0 = self.mj_data.qpos[:3].copy()
+        self._quat0 = self.mj_data.qpos[3:7].copy()
+        self._rot_err = np.zeros(3)
         self.sway = np.full_like(self.q_ref, 0.05)  # rad, a 1 Hz sway of every motor
+
+    def harness(self) -> None:
+        """A stiff spring-damper holding the pelvis at its start pose (the joint PD alone cannot keep Cassie up)."""
+        d = self.mj_data
+        mujoco.mju_subQuat(self._rot_err, self._quat0, d.qpos[3:7])
+        d.xfrc_applied[self.pelvis, :3] = 5000.0 * (self._pos0 - d.qpos[:3]) - 300.0 * d.qvel[:3]
+        d.xfrc_applied[self.pelvis, 3:] = 500.0 * self._rot_err - 30.0 * d.qvel[3:6]
 
     def q(self) -> np.ndarray:
         """(nq,) Pinocchio configuration of the MuJoCo state (quaternion wxyz -> xyzw)."""
@@ -89,6 +100,7 @@ class Loop:
             ref = self.q_ref + self.sway * np.sin(2.0 * np.pi * k * CONTROL_DT)  # keeps every body moving
             tau = 300.0 * (ref - d.qpos[self.act_q]) - 10.0 * d.qvel[self.act_v]
             d.ctrl[:] = tau / self.gear
+            self.harness()
             for _ in range(self.substeps):
                 mujoco.mj_step(m, d)
             q = self.q()
