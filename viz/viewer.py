@@ -42,7 +42,7 @@ MAX_FOOTHOLDS = 24
 
 COLORS = {
     "com": 0xFF8C00, "footholds": 0x1F77B4, "target_foothold": 0x2CA02C, "swing_ref": 0xE377C2,
-    "predicted": 0xD62728, "contact_forces": 0x17BECF, "external_force": 0xFF1010, "floor": 0xB0B0B0,
+    "predicted": 0x9467BD, "contact_forces": 0x17BECF, "external_force": 0xFF1010, "floor": 0xB0B0B0,
     "grid": 0x505050,
 }
 #: Half the side of the square floor, m.
