@@ -62,6 +62,7 @@ class WalkingConfig:
     estimator: planners.EstimatorConfig | None = None  # overrides gamma (e.g. RLS, dead zone, clipping)
     touchdown_force: float = 20.0
     min_impact_phase: float = 0.5
+    learn_on_predicted_state: bool = True
     step_freeze_phase: float = 1.0  # past this phase the planned step is held (1: re-plan until touchdown)
     late_touchdown_phase: float = 1.0
     zero_stance_ankle_torque: bool = True
@@ -253,11 +254,17 @@ class WalkingController:
         swing = self.clock.stance.other.value
         impact = swing_contact_force.get(swing, 0.0) > cfg.touchdown_force
         x_sag, x_lat = self.s2s_state()
+        t_in_step = t - self.clock.step_start
         ended = self.clock.update(t, impact)
         if ended is not None:
             old = self.cache.placement(self.sole[ended.value]).translation.copy()
             new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
             u_act = (rot_z(self.heading).T @ (new - old))[:2]
+            # The S2S state is the one the step was planned on: the state at the nominal end
+            # of the step (t_ssp), predicted from the touchdown state when the foot lands early.
+            if cfg.learn_on_predicted_state:
+                x_sag = self.hlip.predict_pre_impact(x_sag, t_in_step)
+                x_lat = self.hlip.predict_pre_impact(x_lat, t_in_step)
             self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended)
             self.steps.append(StepRecord(t, ended.value, x_sag, x_lat, self.u_cmd.copy(), u_act, new))
             self._set_stance(self.clock.stance)
