@@ -204,6 +204,9 @@ def test_floor_slope_and_bad_input(recorded, cassie):
         viewer.set_floor(0.1, "z")
     with pytest.raises(ValueError):
         viewer.update(0.0, np.zeros(5), force=True)
+    q = cassie.q_stand.copy()
+    q[0] = np.nan
+    assert not viewer.update(0.0, q, force=True)  # a blown-up state is not drawn
 
 
 def test_view_follows_the_base(recorded, cassie):
@@ -248,6 +251,11 @@ def test_open_viewer_new_server(cassie, capsys):
     assert server.proc.poll() is not None  # close() stopped the server this viewer started
 
 
+def test_open_viewer_none_means_no_viewer(cassie, capsys):
+    assert viz.open_viewer(cassie, None) is None
+    assert capsys.readouterr().out == ""
+
+
 def test_open_viewer_without_server_says_so_and_returns_none(cassie, capsys, monkeypatch):
     import viz.channel
 
@@ -255,6 +263,19 @@ def test_open_viewer_without_server_says_so_and_returns_none(cassie, capsys, mon
     assert viz.open_viewer(cassie, "tcp://127.0.0.1:1") is None
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and out[0].startswith("meshcat: unavailable") and "without the viewer" in out[0]
+
+
+def test_open_viewer_when_the_server_cannot_start(cassie, capsys, monkeypatch):
+    import viz.server
+
+    def broken(timeout=20.0):
+        raise RuntimeError("the meshcat server exited with code 1")
+
+    monkeypatch.setattr(viz.server, "start_server", broken)
+    assert viz.open_viewer(cassie) is None
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out == ["meshcat: unavailable (RuntimeError: the meshcat server exited with code 1); "
+                   "running without the viewer"]
 
 
 def test_server_stops_when_its_parent_is_killed():

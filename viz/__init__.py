@@ -33,19 +33,23 @@ def _say(line: str) -> None:
     print(line, flush=True)
 
 
-def open_viewer(robot, target: str = "new", rate_hz: float = 30.0) -> "Viewer | None":
+def open_viewer(robot, target: str | None = "new", rate_hz: float = 30.0) -> "Viewer | None":
     """Open a live viewer of ``robot`` (a :class:`robots.RobotModel`), or None if meshcat cannot start.
 
     Args:
         robot: the model to draw (its description's visuals; body frames of ``robot.model``).
         target: ``"new"`` starts a meshcat server on 127.0.0.1 (stopped by :meth:`Viewer.close`
             or when this process ends); anything else is the ZMQ URL of a running server
-            (e.g. ``tcp://127.0.0.1:6000``).
+            (e.g. ``tcp://127.0.0.1:6000``). ``None`` (the examples' ``--viz`` left out) means
+            no viewer: None is returned and nothing is printed, so
+            ``viz.open_viewer(robot, args.viz)`` is all an example needs.
         rate_hz: maximum drawing rate of :meth:`Viewer.update`, frames per wall-clock second.
 
     Returns:
         The viewer, with the robot's geometry loaded, or None (after printing why).
     """
+    if target is None:
+        return None
     server = None
     try:
         from meshcat.servers import zmqserver  # noqa: F401  (fails early if meshcat is broken)
@@ -54,7 +58,7 @@ def open_viewer(robot, target: str = "new", rate_hz: float = 30.0) -> "Viewer | 
         from .server import start_server
         from .viewer import Viewer
 
-        if target in (None, "", "new"):
+        if target in ("", "new"):
             server = start_server()
             zmq_url = server.zmq_url
         else:

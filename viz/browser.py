@@ -32,7 +32,7 @@ CANDIDATES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-st
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
          "--disable-background-networking", "--disable-component-update", "--no-first-run",
          "--no-default-browser-check", "--disable-extensions", "--disable-sync", "--hide-scrollbars",
-         "--mute-audio", "--remote-debugging-pipe")
+         "--mute-audio", "--disable-dev-shm-usage", "--remote-debugging-pipe")
 
 #: Page state: -1 until meshcat's viewer has an open WebSocket, then the messages it received.
 _MESSAGES_JS = ("(typeof viewer !== 'undefined' && viewer.connection && viewer.connection.readyState === 1)"

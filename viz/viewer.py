@@ -125,6 +125,7 @@ class Viewer:
         self._targets: dict[str, tuple[bytes, bytes]] = {}  # name -> (msgpack prefix, path)
         self._created: set[str] = set()
         self._lagging = False
+        self._warned_nan = False
         self._closed = False
         self._bodies: list[tuple[int, str]] = []
         self._arrow_radius: dict[str, float] = {}
@@ -280,7 +281,7 @@ class Viewer:
         """Draw the robot at ``q`` and the given markers, unless the last frame is too recent.
 
         Returns at once (False) when called less than ``1 / rate_hz`` wall-clock seconds after
-        the last frame (unless ``force``), or while the server lags. All points are world
+        the last frame (unless ``force``), while the server lags, or when ``q`` is not finite. All points are world
         coordinates, m; forces N.
 
         Args:
@@ -313,6 +314,12 @@ class Viewer:
         q = np.asarray(q, dtype=float)
         if q.shape != (self._model.nq,):
             raise ValueError(f"q must have shape ({self._model.nq},), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            self.skipped += 1
+            if not self._warned_nan:
+                log.warning("viz: q is not finite at t = %g s; such frames are not drawn", t)
+                self._warned_nan = True
+            return False
         try:
             pin.framesForwardKinematics(self._model, self._data, q)
             oMf = self._data.oMf
