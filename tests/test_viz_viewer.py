@@ -118,6 +118,23 @@ def test_floor_matches_backend_slope_convention(axis):
     np.testing.assert_allclose(shapes.floor_rotation(slope, axis), quat.toRotationMatrix(), atol=1e-12)
 
 
+def test_primitive_and_mesh_visuals(tmp_path):
+    import meshcat.geometry as mg
+
+    from robots.description import Geometry
+    from viz.viewer import _geometry_object
+
+    eye = np.eye(4)
+    assert isinstance(_geometry_object(Geometry("box", eye, size=np.array([0.1, 0.2, 0.3]))), mg.Box)
+    assert isinstance(_geometry_object(Geometry("sphere", eye, size=np.array([0.1]))), mg.Sphere)
+    assert isinstance(_geometry_object(Geometry("cylinder", eye, size=np.array([0.05, 0.4]))), mg.Cylinder)
+    obj = tmp_path / "tri.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    assert _geometry_object(Geometry("mesh", eye, mesh=str(obj))) is not None
+    assert _geometry_object(Geometry("mesh", eye, mesh=str(tmp_path / "x.ply"))) is None
+    assert _geometry_object(Geometry("box", eye, size=None)) is None
+
+
 # ------------------------------------------------------------------ viewer logic (recorded commands)
 def test_robot_loaded_once_and_bodies_follow_kinematics(recorded, cassie):
     viewer, channel = recorded

@@ -58,13 +58,18 @@ GRID_HALF_SIZE = 8.0
 Point = np.ndarray  # (3,)
 
 
+_MESH_LOADERS = {"stl": mg.StlMeshGeometry.from_file, "obj": mg.ObjMeshGeometry.from_file,
+                 "dae": mg.DaeMeshGeometry.from_file}
+
+
 def _geometry_object(geom) -> mg.Geometry | None:
     """meshcat geometry of a :class:`robots.description.Geometry`, None if unsupported."""
     if geom.kind == "mesh" and geom.mesh:
-        if not geom.mesh.lower().endswith(".stl"):
-            log.warning("viz: skipping mesh %s (only STL is supported)", geom.mesh)
+        loader = _MESH_LOADERS.get(geom.mesh.lower().rsplit(".", 1)[-1])
+        if loader is None:
+            log.warning("viz: skipping mesh %s (STL, OBJ and DAE are supported)", geom.mesh)
             return None
-        return mg.StlMeshGeometry.from_file(geom.mesh)
+        return loader(geom.mesh)
     size = np.asarray(geom.size if geom.size is not None else [], dtype=float)
     if geom.kind == "box" and size.size == 3:
         return mg.Box(size.tolist())
