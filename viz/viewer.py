@@ -103,7 +103,7 @@ class Viewer:
         force_scale: arrow length per newton of force, m/N.
         velocity_scale: arrow length per m/s of predicted COM velocity, m/(m/s).
         follow: keep the view centred on the robot base (see :meth:`set_camera`).
-        frames: frames drawn; ``skipped``: frames dropped because the server lagged.
+        frames: frames drawn; ``skipped``: frames dropped (server lagging, or q not finite).
         t: simulation time of the last frame drawn, s.
     """
 
