@@ -398,3 +398,19 @@ def test_viewer_on_a_stock_meshcat_server(cassie, capsys):
     finally:
         proc.kill()
         proc.wait(10)
+
+
+@pytest.mark.parametrize("name", ["g1"])
+def test_any_robot_model(name):
+    import robots
+
+    if name not in robots.known_robots():
+        pytest.skip(f"robots has no {name!r} model yet")
+    robot = robots.load(name)
+    channel = RecordingChannel()
+    viewer = Viewer(robot, channel, "http://127.0.0.1:0/static/", "tcp://127.0.0.1:0")
+    drawn = {b.name for b in robot.description.bodies if b.visuals}
+    assert {name.split("/")[1] for _, name in viewer._bodies} == drawn
+    q = robot.q_stand
+    forces = {c.name: (robot.frame_position(q, c.name), np.array([0.0, 0.0, 40.0])) for c in robot.contacts}
+    assert viewer.update(0.0, q, com=robot.com(q), contact_forces=forces, force=True)
