@@ -124,6 +124,22 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
     plt.close(fig)
 
 
+def predicted_world_state(walker: WalkingController) -> np.ndarray:
+    """(6,) S2S predicted pre-impact COM state in the world: [position, velocity]."""
+    sole = walker.cache.placement(walker.sole[walker.clock.stance.value]).translation
+    c, s = np.cos(walker.heading), np.sin(walker.heading)
+    rot = np.array([[c, -s], [s, c]])
+    p = rot @ walker.x_pre[:, 0]
+    v = rot @ walker.x_pre[:, 1]
+    return np.array([sole[0] + p[0], sole[1] + p[1], sole[2] + walker.config.z0, v[0], v[1], 0.0])
+
+
+def contact_arrows(walker: WalkingController, contacts) -> dict:
+    """Touching contact point -> (world position, world force) for the viewer."""
+    cache = walker.cache
+    return {n: (cache.placement(cache.frame_id(n)).translation.copy(), c.force) for n, c in contacts.items() if c.active}
+
+
 def model_vector(model: planners.S2SModel) -> np.ndarray:
     return np.concatenate([model.A.ravel(), model.B, model.C])
 
@@ -136,6 +152,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--T", dest="t_ssp", type=float, default=None, help="step (single support) time, s")
     p.add_argument("--z0", type=float, default=None, help="COM height, m")
     p.add_argument("--gamma", type=float, default=0.2, help="adaptation gain (Gamma = gamma I)")
+    p.add_argument("--dead-zone", type=float, nargs=2, default=(0.01, 0.05), metavar=("P", "V"),
+                   help="state-tracking dead zone on the prediction error (m, m/s)")
     p.add_argument("--accel", type=float, default=0.5, help="rate limit of the velocity command, m/s^2")
     p.add_argument("--payload", type=float, default=0.0, help="unknown box on the pelvis, kg")
     p.add_argument("--leg-scale", type=float, default=1.0, help="unknown leg mass/inertia factor")
@@ -148,7 +166,8 @@ def main(argv: list[str] | None = None) -> dict:
     z0 = preset["z0"] if args.z0 is None else args.z0
     try:
         plateaus = parse_profile(args.profile or preset["profile"])
-        cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma)
+        cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma,
+                            dead_zone=tuple(args.dead_zone))
     except ValueError as err:
         p.error(str(err))
     if args.accel <= 0:
@@ -195,9 +214,13 @@ def main(argv: list[str] | None = None) -> dict:
                        step_x_sagittal=s.x_sagittal, step_x_lateral=s.x_lateral,
                        step_theta_sagittal=model_vector(walker.stepping.sagittal.model(s.stance)))
         n_recorded = len(walker.steps)
+        predicted = predicted_world_state(walker)
+        series.add(swing_ref=walker.swing_ref, target_foothold=walker.swing_target, predicted_state=predicted)
         if viewer is not None:
             viewer.update(state.t, true.q, com=walker.cache.com, footholds=[s.foothold for s in walker.steps[-8:]],
-                          target_foothold=walker.swing_target, swing_ref=walker.swing_ref)
+                          target_foothold=walker.swing_target, swing_ref=walker.swing_ref,
+                          predicted_state=predicted, contact_forces=contact_arrows(walker, contacts),
+                          external_force=(true.q[:3], sim.applied_external_force))
         tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
         if true.q[2] < FALL_HEIGHT or tilt > FALL_TILT_DEG:
             fell = True

@@ -59,7 +59,11 @@ class WalkingConfig:
     z_max: float = 0.2
     z_neg: float = -0.01
     gamma: float = 0.2
-    estimator: planners.EstimatorConfig | None = None  # overrides gamma (e.g. RLS, dead zone, clipping)
+    # Dead zone on the S2S prediction error of state tracking (p in m, v in m/s): without it
+    # the step-to-step noise of the simulated robot (impacts) makes its estimate drift away.
+    # Output tracking converges without one (and a dead zone would leave a velocity bias).
+    dead_zone: tuple[float, float] = (0.01, 0.05)
+    estimator: planners.EstimatorConfig | None = None  # overrides gamma and dead_zone (e.g. RLS)
     touchdown_force: float = 20.0
     min_impact_phase: float = 0.5
     learn_on_predicted_state: bool = True
@@ -123,7 +127,7 @@ class WalkingController:
         self.cache = self.wbc.cache
         self.stepping = planners.Stepping3D(cfg.controller, planners.Stepping3DConfig(
             z0=cfg.z0, t_ssp=cfg.t_ssp, step_width=cfg.step_width, limits=cfg.step_limits, gain=cfg.gain,
-            estimator=cfg.estimator or planners.EstimatorConfig(gamma=cfg.gamma)))
+            estimator=cfg.estimator or planners.EstimatorConfig(gamma=cfg.gamma, dead_zone=self._dead_zone())))
         self.hlip = planners.HLIPModel(cfg.z0, cfg.t_ssp)
         self.trajectories = planners.StepTrajectories(planners.StepTrajectoryConfig(z_max=cfg.z_max, z_neg=cfg.z_neg))
         self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase),
@@ -147,6 +151,10 @@ class WalkingController:
         self._t_start: float | None = None
         self._t_settle: float | None = None
         self._step_planned = False
+
+    def _dead_zone(self) -> np.ndarray | float:
+        """Dead zone per prediction-error component (state tracking only, see WalkingConfig)."""
+        return 0.0 if self.config.controller == "adaptive-output" else np.asarray(self.config.dead_zone, float)
 
     # ------------------------------------------------------------------ launch
     def _begin_launch(self, t: float, base_rot: np.ndarray) -> None:

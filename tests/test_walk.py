@@ -1,0 +1,77 @@
+"""Cassie walks at a commanded velocity: S2S stepping on the TSC-QP, real engines."""
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
+import walk  # noqa: E402
+
+import robots  # noqa: E402
+from wbc.walking import WalkingConfig, WalkingController  # noqa: E402
+
+
+def run(tmp_path, *args):
+    out = tmp_path / "run"
+    summary = walk.main([*args, "--out", str(out)])
+    for name in ("summary.json", "timeseries.npz", "plot.png"):
+        assert (out / name).is_file()
+    return summary
+
+
+def plateau_error(summary, k=-1):
+    pl = summary["plateaus"][k]
+    assert pl["measured"] is not None, "no velocity measured: too few steps on the plateau"
+    return np.abs(pl["error"])
+
+
+@pytest.mark.parametrize("controller", ["adaptive-state", "adaptive-output"])
+def test_short_walk_tracks_velocity_mujoco(tmp_path, controller):
+    summary = run(tmp_path, "--controller", controller, "--profile", "0.5:0:10")
+    assert not summary["fell"]
+    assert summary["steps"] > 30
+    err = plateau_error(summary)
+    assert err[0] < 0.1 and err[1] < 0.1, summary["plateaus"]
+
+
+@pytest.mark.slow
+def test_short_walk_pybullet(tmp_path):
+    summary = run(tmp_path, "--backend", "pybullet", "--controller", "adaptive-state", "--profile", "0.5:0:8")
+    assert not summary["fell"]
+    assert plateau_error(summary)[0] < 0.1
+
+
+def test_profile_and_bad_arguments():
+    assert walk.parse_profile("0:0:1,0.5:0.1:2") == [(0.0, 0.0, 1.0), (0.5, 0.1, 2.0)]
+    with pytest.raises(ValueError, match="bad profile entry '0.5:0'"):
+        walk.parse_profile("0.5:0")
+    with pytest.raises(SystemExit):
+        walk.main(["--controller", "mpc"])
+    with pytest.raises(ValueError, match="t_ssp"):
+        WalkingConfig(t_ssp=-0.3)
+    with pytest.raises(ValueError, match="unknown stepping controller 'mpc'"):
+        WalkingConfig(controller="mpc")
+    with pytest.raises(ValueError, match="feet 'left' and 'right'"):
+        WalkingController(_one_footed())
+
+
+def _one_footed():
+    """A model whose feet are not named left/right (the G1's are, so rename one)."""
+    import copy
+
+    g1 = copy.copy(robots.load("g1"))
+    g1.description = copy.deepcopy(g1.description)
+    for c in g1.description.contacts:
+        if c.foot == "left":
+            c.foot = "front"
+    return g1
+
+
+def test_velocity_profile_rate_limit():
+    prof = walk.VelocityProfile([(1.0, 0.0, 5.0)], t0=1.0, rate=0.5)
+    cmds = [prof(t, 0.01) for t in np.arange(0.0, 4.0, 0.01)]
+    assert cmds[50][0] == 0.0  # before t0
+    assert np.max(np.abs(np.diff(np.array(cmds)[:, 0]))) <= 0.5 * 0.01 + 1e-12
+    assert cmds[-1][0] == pytest.approx(1.0)
