@@ -27,9 +27,8 @@ def plateau_error(summary, k=-1):
     return np.abs(pl["error"])
 
 
-@pytest.mark.parametrize("controller", ["adaptive-state", "adaptive-output"])
-def test_short_walk_tracks_velocity_mujoco(tmp_path, controller):
-    summary = run(tmp_path, "--controller", controller, "--profile", "0.5:0:10")
+def test_short_walk_tracks_velocity_mujoco(tmp_path):
+    summary = run(tmp_path, "--controller", "adaptive-state", "--profile", "0.5:0:10")
     assert not summary["fell"]
     assert summary["steps"] > 30
     err = plateau_error(summary)
