@@ -55,9 +55,23 @@ class Bezier:
         n = self.degree
         return np.array([comb(n, j) for j in range(n + 1)], dtype=float)
 
+    @cached_property
+    def _scalar_coeffs(self) -> list[float] | None:
+        """``C(n, i) c_i`` as floats for the fast scalar path (scalar curves only)."""
+        if self.coeffs.ndim != 1:
+            return None
+        return [float(b * c) for b, c in zip(self._binomials, self.coeffs)]
+
     def __call__(self, s: float | np.ndarray) -> np.ndarray:
         """``b(s)``: a float for a scalar curve at scalar ``s``; otherwise an array of shape
         ``s.shape + coeffs.shape[1:]``."""
+        fast = self._scalar_coeffs
+        if fast is not None and isinstance(s, (float, int)):  # the 1 kHz path: plain floats
+            n, u, value, sp = self.degree, 1.0 - s, 0.0, 1.0
+            for i, c in enumerate(fast):
+                value += c * sp * u ** (n - i)
+                sp *= s
+            return value
         s_arr = np.asarray(s, dtype=float)
         n = self.degree
         i = np.arange(n + 1)

@@ -21,11 +21,10 @@ Nothing is robot-specific: feet, soles and the stance-ankle motor come from the 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
 import planners
 from planners import Stance
@@ -240,7 +239,9 @@ class WalkingController:
             v_des: commanded (v_x, v_y) in the heading frame, m/s.
         """
         cfg = self.config
+        t0 = time.perf_counter()
         self.cache.update(q, v)
+        self._t_pin = time.perf_counter() - t0
         base_rot = self.cache.placement(self.cache.frame_id(self.robot.base_frame)).rotation
         if self._t_settle is None:  # quiet stance first: the springs load up and settle
             self._t_settle = t
@@ -311,4 +312,7 @@ class WalkingController:
                                    np.array([0.0, 0.0, com.acc]))
         self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
         # --- QP
-        return self.wbc.qp.solve(self.cache, self.wbc.passive_torque(q, v))
+        t1 = time.perf_counter()
+        res = self.wbc.qp.solve(self.cache, self.wbc.passive_torque(q, v))
+        res.timings.update(pinocchio=self._t_pin, planner=t1 - t0 - self._t_pin)
+        return res
