@@ -5,6 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pybullet as pb
 import pytest
+from bullet_fk import bullet_com, bullet_point, bullet_set
 
 import robots
 
@@ -28,37 +29,6 @@ def bullet(cassie):
     body = pb.loadURDF(cassie.urdf_path, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
     yield cid, body
     pb.disconnect(cid)
-
-
-def bullet_set(cid, body, cassie, q):
-    """Put the PyBullet robot at Pinocchio configuration q; returns link index by name."""
-    links = {pb.getJointInfo(body, i, physicsClientId=cid)[12].decode(): i
-             for i in range(pb.getNumJoints(body, physicsClientId=cid))}
-    joints = {info[1].decode(): i for i in range(pb.getNumJoints(body, physicsClientId=cid))
-              if (info := pb.getJointInfo(body, i, physicsClientId=cid))[2] != pb.JOINT_FIXED}
-    # PyBullet's base frame is the pelvis' inertial frame
-    ipos, iorn = pb.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
-    pos, orn = pb.multiplyTransforms(q[:3], q[3:7], ipos, iorn)
-    pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=cid)
-    for name, i in joints.items():
-        pb.resetJointState(body, i, q[cassie.joint_q_index(name)], physicsClientId=cid)
-    return links
-
-
-def bullet_point(cid, body, links, link, point):
-    st = pb.getLinkState(body, links[link], computeForwardKinematics=True, physicsClientId=cid)
-    return np.asarray(pb.multiplyTransforms(st[4], st[5], point, [0, 0, 0, 1])[0])
-
-
-def bullet_com(cid, body, links):
-    m0 = pb.getDynamicsInfo(body, -1, physicsClientId=cid)[0]
-    acc = m0 * np.asarray(pb.getBasePositionAndOrientation(body, physicsClientId=cid)[0])
-    total = m0
-    for i in links.values():
-        mi = pb.getDynamicsInfo(body, i, physicsClientId=cid)[0]
-        acc += mi * np.asarray(pb.getLinkState(body, i, computeForwardKinematics=True, physicsClientId=cid)[0])
-        total += mi
-    return acc / total
 
 
 def configurations(cassie):
