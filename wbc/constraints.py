@@ -83,11 +83,20 @@ class LoopClosure(HolonomicConstraint):
         self.dim = self.basis.shape[0]
         return self
 
+    def padded_basis(self) -> np.ndarray:
+        """(3, 3) basis with zero rows below its ``dim`` rows (for the QP's batched assembly)."""
+        if self.basis.shape != (self.dim, 3) or not 1 <= self.dim <= 3:
+            raise ValueError(f"loop {self.name!r}: basis must be (dim, 3) with 1 <= dim <= 3, got {self.basis.shape}")
+        out = np.zeros((3, 3))
+        out[:self.dim] = self.basis
+        return out
+
 
 class JointLock(HolonomicConstraint):
     """Joints held rigid (e.g. stiff springs in the controller's model): ``vdot_j = -Kd v_j``.
 
-    No position term: the measured deflection is real and is kept.
+    No position term: the measured deflection is real and is kept. The QP eliminates these
+    rows exactly (``vdot_j`` is known, and ``lambda_j`` is the joint's dynamics row).
     """
 
     def __init__(self, model: pin.Model, joints: Sequence[str], kd: float = 0.0, name: str = "locked-joints"):
@@ -95,11 +104,18 @@ class JointLock(HolonomicConstraint):
         self.joints = list(joints)
         self.dim = len(joints)
         self._jac = np.zeros((self.dim, model.nv))
+        iv = []
         for k, j in enumerate(joints):
             jid = model.getJointId(j)
             if jid >= model.njoints:
                 raise KeyError(f"joint lock: unknown joint {j!r}")
-            self._jac[k, model.joints[jid].idx_v] = 1.0
+            if model.joints[jid].nv != 1:
+                raise ValueError(f"joint lock: joint {j!r} has {model.joints[jid].nv} DOF, only 1-DOF joints can be locked")
+            iv.append(model.joints[jid].idx_v)
+            self._jac[k, iv[-1]] = 1.0
+        if len(set(iv)) != len(iv):
+            raise ValueError(f"joint lock: joints listed twice in {self.joints}")
+        self.iv = np.array(iv, dtype=int)
 
     def compute_error(self, cache):
         return np.zeros(self.dim)

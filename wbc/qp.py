@@ -24,30 +24,59 @@ springs) and contact forces. At each tick it solves
 
     -\\tau_{max} \\le \\tau \\le \\tau_{max}, \\quad \\tau_j = 0 \\;\\; (j \\text{ in zero-torque set})
 
-The task accelerations are ``a*_i = a_ref - Kp e - Kd (J v - v_ref)`` (see
-:mod:`wbc.tasks`). Equality rows whose Jacobian vanishes are never built (planar loops
-expose only their constrained directions, see :class:`~wbc.constraints.LoopClosure`).
-On a solver failure the previous torques, damped, are returned; the failure is counted
-and logged, and the torques are never NaN.
+(the cost is scaled by 1/2 for the solver). The task accelerations are
+``a*_i = a_ref - Kp e - Kd (J v - v_ref)`` (see :mod:`wbc.tasks`). Equality rows whose
+Jacobian vanishes are never built (planar loops expose only their constrained
+directions, see :class:`~wbc.constraints.LoopClosure`). For a swing contact the term
+``J_c^T f`` is dropped from the dynamics (``f = 0`` there). On a solver failure the
+previous torques, damped, are returned; the failure is counted and logged, and the
+torques are never NaN.
+
+**What ProxQP is given: the same QP with its fixed parts eliminated (exactly).**
+
+* Locked joints (:class:`~wbc.constraints.JointLock`, e.g. Cassie's rigid springs) have
+  ``J = S_l``, no drift and no position term, so their rows fix ``vdot_l = -K_d v_l``:
+  ``vdot_l`` leaves the variables.
+* Motor torques appear only in the actuated rows of the dynamics, with coefficient one:
+  ``tau = d_a(y)`` where ``d(y) = M vdot + h + D v - J_h^T lambda - J_c^T f`` (nv,) is the
+  dynamics residual, affine in the remaining variables ``y``. Likewise a locked joint's
+  force is ``lambda_l = d_l(y)`` (its row holds no other force if the joint is unactuated).
+  Both leave the variables with their rows; their cost terms become quadratic forms in
+  ``y`` and the torque limits (and zero-torque motors, ``l = u``) become general
+  inequality rows ``-tau_max <= d_a(y) <= tau_max``.
+* The remaining variables are ``y = [vdot_free (nv - n_l), lambda_other, f]`` with the
+  unactuated, unlocked dynamics rows, the loop rows and the contact rows as equalities;
+  inequalities are the torque rows, the friction pyramids and the normal-force bounds (no
+  box constraints: every other variable is unbounded). For Cassie (nv = 30, 10 motors,
+  4 locked springs, 10 loop rows, two 5-row line feet): 46 variables, 36 equalities and
+  26 inequalities instead of 64, 54 and 12 plus 64 boxes.
+
+:meth:`TaskSpaceQP.reference_problem` builds the QP above literally (the full layout),
+for tests and benchmarks; :meth:`TaskSpaceQP.problem` returns what ProxQP was given.
+The assembly itself works on stacked arrays: one pass over the frames every task,
+loop and contact needs (:class:`~wbc.kinematics.FrameSet`), one product for all task
+rows, scatter indices computed once per contact pattern.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .constraints import HolonomicConstraint
-from .contacts import Contact
-from .kinematics import KinematicsCache
+from .constraints import HolonomicConstraint, JointLock, LoopClosure
+from .contacts import Contact, FlatContact, LineContact, PointContact
+from .kinematics import FrameSet, KinematicsCache
 from .solvers import ProxQPSolver, QPSolver
 from .tasks import Task
 
 log = logging.getLogger(__name__)
 BIG = 1e9
+_SOLVED = "PROXQP_SOLVED"
 
 
 @dataclass
@@ -61,17 +90,87 @@ class QPWeights:
     constraint_force: float = 1e-8
 
 
-@dataclass
 class QPResult:
-    """One solve: torques (nu,), accelerations (nv,), contact forces per contact, status."""
+    """One solve: torques (nu,), accelerations (nv,), contact forces per contact, status.
 
-    tau: np.ndarray
-    vdot: np.ndarray
-    contact_forces: dict[str, np.ndarray]
-    solved: bool
-    status: str
-    timings: dict[str, float] = field(default_factory=dict)
-    constraint_forces: dict[str, np.ndarray] = field(default_factory=dict)
+    Attributes: ``tau``, ``vdot``, ``contact_forces`` (contact name -> (points, 3) world
+    forces), ``solved``, ``status``, ``timings`` (s) and ``constraint_forces`` (constraint
+    name -> its ``lambda``). ``vdot`` and the force dictionaries are computed on first
+    access (from a copy of the solution: they never change afterwards).
+    """
+
+    __slots__ = ("tau", "solved", "status", "timings", "_vdot", "_contact_forces", "_constraint_forces", "_lazy")
+
+    def __init__(self, tau: np.ndarray, vdot, contact_forces, solved: bool, status: str,
+                 timings: dict[str, float] | None = None, constraint_forces=None) -> None:
+        self.tau = tau
+        self.solved = solved
+        self.status = status
+        self.timings = {} if timings is None else timings
+        self._vdot, self._contact_forces, self._constraint_forces = vdot, contact_forces, constraint_forces
+        self._lazy = None
+
+    def _expand(self) -> None:
+        vdot, forces, lam = self._lazy()
+        self._lazy = None
+        if self._vdot is None:
+            self._vdot = vdot
+        if self._contact_forces is None:
+            self._contact_forces = forces
+        if self._constraint_forces is None:
+            self._constraint_forces = lam
+
+    @property
+    def vdot(self) -> np.ndarray:
+        if self._vdot is None and self._lazy is not None:
+            self._expand()
+        return self._vdot
+
+    @property
+    def contact_forces(self) -> dict[str, np.ndarray]:
+        if self._contact_forces is None and self._lazy is not None:
+            self._expand()
+        return self._contact_forces
+
+    @property
+    def constraint_forces(self) -> dict[str, np.ndarray]:
+        if self._constraint_forces is None and self._lazy is not None:
+            self._expand()
+        return {} if self._constraint_forces is None else self._constraint_forces
+
+    def __repr__(self) -> str:
+        return f"QPResult(solved={self.solved}, status={self.status!r}, tau={self.tau!r})"
+
+
+def _check_vector(x, n: int, what: str, positive: bool = False, nonnegative: bool = False) -> np.ndarray:
+    try:
+        arr = np.array(x, dtype=float).reshape(-1) if np.ndim(x) else np.full(n, float(x))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what} must be a ({n},) float array, got {x!r}") from exc
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} must be ({n},) and finite, got {np.asarray(x).tolist()}")
+    if positive and np.any(arr <= 0):
+        raise ValueError(f"{what} must be > 0, got {arr.tolist()}")
+    if nonnegative and np.any(arr < 0):
+        raise ValueError(f"{what} must be >= 0, got {arr.tolist()}")
+    return arr
+
+
+class _Plan:
+    """Index maps and buffers of one activity pattern (which tasks and contacts are on)."""
+
+
+def _contact_frame(h0: float, h1: float, h2: float, n0: float, n1: float, n2: float):
+    """Rows [t1, t2, n] of a contact frame, as :func:`wbc.contacts._tangents` (plain floats:
+    for one 3-vector this is several times cheaper than numpy)."""
+    hn = h0 * n0 + h1 * n1 + h2 * n2
+    a, b, c = h0 - hn * n0, h1 - hn * n1, h2 - hn * n2
+    norm = math.sqrt(a * a + b * b + c * c)
+    if norm < 1e-9:
+        a, b, c = 1.0 - n0 * n0, -n0 * n1, -n0 * n2
+        norm = math.sqrt(a * a + b * b + c * c)
+    a, b, c = a / norm, b / norm, c / norm
+    return (a, b, c), (n1 * c - n2 * b, n2 * a - n0 * c, n0 * b - n1 * a), (n0, n1, n2)
 
 
 class TaskSpaceQP:
@@ -81,27 +180,54 @@ class TaskSpaceQP:
         nv: model velocity dimension.
         actuated_v: (nu,) v indices of the motors (``S = I[actuated_v]``).
         torque_limit: (nu,) joint-side torque limits.
-        tasks, contacts, constraints: the QP's pieces.
+        tasks, contacts, constraints: the QP's pieces (a task belongs to one QP).
         damping: (nv,) viscous joint damping of the model (``-D v`` joins the dynamics).
         weights: regularisation weights.
         solver: a :class:`~wbc.solvers.QPSolver` (default ProxQP dense).
+        fallback_decay: factor on the previous torques returned after a failed solve.
+
+    Raises:
+        ValueError: inconsistent sizes, non-positive limits, repeated or actuated locked
+        joints, repeated contact names, negative weights (the message names the input).
     """
 
     def __init__(self, nv: int, actuated_v: Sequence[int], torque_limit: np.ndarray, tasks: Sequence[Task],
                  contacts: Sequence[Contact], constraints: Sequence[HolonomicConstraint],
                  damping: np.ndarray | None = None, weights: QPWeights | None = None,
                  solver: QPSolver | None = None, fallback_decay: float = 0.95) -> None:
-        self.nv = nv
-        self.actuated_v = np.asarray(actuated_v, dtype=int)
+        if isinstance(nv, bool) or not isinstance(nv, (int, np.integer)) or nv <= 0:
+            raise ValueError(f"nv must be a positive integer, got {nv!r}")
+        self.nv = int(nv)
+        act = np.asarray(actuated_v)
+        if act.ndim != 1 or act.size == 0 or not np.issubdtype(act.dtype, np.integer):
+            raise ValueError(f"actuated_v must be a non-empty 1-D integer sequence, got {actuated_v!r}")
+        if np.any((act < 0) | (act >= nv)) or len(set(act.tolist())) != act.size:
+            raise ValueError(f"actuated_v must hold distinct indices in [0, {nv}), got {act.tolist()}")
+        self.actuated_v = act.astype(int)
         self.nu = len(self.actuated_v)
-        self.torque_limit = np.asarray(torque_limit, float)
-        if self.torque_limit.shape != (self.nu,) or np.any(self.torque_limit <= 0):
-            raise ValueError(f"torque_limit must be ({self.nu},) positive, got {self.torque_limit}")
+        self.torque_limit = _check_vector(torque_limit, self.nu, "torque_limit", positive=True)
         self.tasks = list(tasks)
         self.contacts = list(contacts)
         self.constraints = list(constraints)
-        self.damping = np.zeros(nv) if damping is None else np.asarray(damping, float)
+        for what, items, cls in (("tasks", self.tasks, Task), ("contacts", self.contacts, Contact),
+                                 ("constraints", self.constraints, HolonomicConstraint)):
+            bad = [type(x).__name__ for x in items if not isinstance(x, cls)]
+            if bad:
+                raise ValueError(f"{what} must be {cls.__name__} instances, got {bad}")
+        names = [c.name for c in self.contacts]
+        if len(set(names)) != len(names):
+            raise ValueError(f"contact names must be distinct, got {names}")
+        self.damping = np.zeros(nv) if damping is None else _check_vector(damping, nv, "damping", nonnegative=True)
         self.weights = weights or QPWeights()
+        for f in fields(QPWeights):
+            w = getattr(self.weights, f.name)
+            if isinstance(w, bool) or not isinstance(w, (int, float, np.floating, np.integer)) \
+                    or not (np.isfinite(w) and w >= 0):
+                raise ValueError(f"weight {f.name!r} must be a finite number >= 0, got {w!r}")
+        if self.weights.torque + self.weights.torque_rate <= 0:
+            raise ValueError("weights.torque + weights.torque_rate must be > 0")
+        if not 0.0 <= fallback_decay <= 1.0:
+            raise ValueError(f"fallback_decay must be in [0, 1], got {fallback_decay!r}")
         self.solver = solver or ProxQPSolver()
         self.fallback_decay = fallback_decay
         self.zero_torque = np.zeros(self.nu, dtype=bool)
@@ -112,30 +238,127 @@ class TaskSpaceQP:
 
     # ------------------------------------------------------------------ layout
     def _layout(self) -> None:
+        nv, nu = self.nv, self.nu
+        for c in self.constraints:
+            if isinstance(c, JointLock) and c._jac.shape[1] != nv:
+                raise ValueError(f"joint lock {c.name!r} was built for nv = {c._jac.shape[1]}, QP has nv = {nv}")
+        self.locks = [c for c in self.constraints if isinstance(c, JointLock)]
+        self.others = [c for c in self.constraints if not isinstance(c, JointLock)]
+        lock_v = np.concatenate([c.iv for c in self.locks]).astype(int) if self.locks else np.zeros(0, int)
+        if len(set(lock_v.tolist())) != lock_v.size:
+            raise ValueError(f"a joint is locked twice (v indices {lock_v.tolist()})")
+        shared = sorted(set(lock_v.tolist()) & set(self.actuated_v.tolist()))
+        if shared:
+            raise ValueError(f"locked joints must be unactuated; v indices {shared} are both")
+        self.lock_v = lock_v
+        self.n_s = n_s = lock_v.size
+        locked = set(lock_v.tolist())
+        self.free_v = np.array([i for i in range(nv) if i not in locked], dtype=int)
+        self.nf = nf = nv - n_s
+        actuated = set(self.actuated_v.tolist())
+        self.passive_v = np.array([i for i in self.free_v if i not in actuated], dtype=int)
+        self.n_o = n_o = self.passive_v.size
+        # full (docstring) layout
         self.n_h = sum(c.dim for c in self.constraints)
-        self.n_c = sum(c.dim for c in self.contacts)
-        self.n = self.nv + self.nu + self.n_h + self.n_c
-        self.n_eq = self.nv + self.n_h + self.n_c
+        self.n_c = n_c = sum(c.dim for c in self.contacts)
+        self.n = nv + nu + self.n_h + n_c
+        self.n_eq = nv + self.n_h + n_c
         self.n_in = sum(c.n_friction for c in self.contacts)
-        self.i_tau = slice(self.nv, self.nv + self.nu)
+        self.i_tau = slice(nv, nv + nu)
         self.i_lam = slice(self.i_tau.stop, self.i_tau.stop + self.n_h)
         self.i_f = slice(self.i_lam.stop, self.n)
-        self.H = np.zeros((self.n, self.n))
-        self.g = np.zeros(self.n)
-        self.A = np.zeros((self.n_eq, self.n))
-        self.b = np.zeros(self.n_eq)
-        self.C = np.zeros((self.n_in, self.n))
-        self.l = np.full(self.n_in, -BIG)
-        self.u = np.zeros(self.n_in)
-        self.l_box = np.full(self.n, -BIG)
-        self.u_box = np.full(self.n, BIG)
-        # static blocks: -S^T in the dynamics, friction pyramids
-        self.A[self.actuated_v, self.nv + np.arange(self.nu)] = -1.0
-        row, col = 0, self.i_f.start
+        # reduced layout: y = [vdot_free (nf), -lambda of non-lock constraints (n_l), -f (n_c)]
+        self.n_l = n_l = sum(c.dim for c in self.others)
+        self.n_g = n_g = n_l + n_c                      # rows of G = [J_h (non-lock); J_c]
+        self.nr = nr = nf + n_l + n_c
+        self.nr_eq = nr_eq = n_o + n_g
+        self.n_fric = n_fric = self.n_in
+        self.n_normal = n_normal = sum(len(c.normal_rows()) for c in self.contacts)
+        self.nr_in = n_fric + n_normal + nu
+        self.y_f = slice(nf + n_l, nr)
+        self.m_max = m_max = sum(t.dim for t in self.tasks)
+        # X holds every row of the reduced problem:
+        #   A = X[:nr_eq] (passive dynamics rows, then G rows),
+        #   C = X[nr_eq:z0] (friction, normal-force and torque rows),
+        #   Z = X[z0 - nu:] (torque rows K_a, lock rows K_l, task rows): H = Z^T W Z + diag
+        z0 = nr_eq + n_fric + n_normal
+        self._z0 = z0
+        self.X = np.zeros((z0 + nu + n_s + m_max, nr))
+        self.A = self.X[:nr_eq]
+        self.C = self.X[nr_eq:z0 + nu]
+        self.K_a = self.X[z0:z0 + nu]
+        self.K_l = self.X[z0 + nu:z0 + nu + n_s]
+        self.H = np.zeros((nr, nr))
+        self.g = np.zeros(nr)
+        self.b = np.zeros(nr_eq)
+        self.l = np.full(self.nr_in, -BIG)
+        self.u = np.full(self.nr_in, BIG)
+        self.u[:n_fric] = 0.0
+        # friction pyramids (static, -F: the forces enter y negated) and normal-force rows
+        row, col, nrow = nr_eq, nf + n_l, nr_eq + n_fric
+        self._ig = {}
         for c in self.contacts:
-            self.C[row:row + c.n_friction, col:col + c.dim] = c.friction_matrix()
+            self.X[row:row + c.n_friction, col:col + c.dim] = -c.friction_matrix()
+            for k in c.normal_rows():
+                self.X[nrow, col + k] = 1.0
+                nrow += 1
+            self._ig[c.name] = slice(col, col + c.dim)
             row += c.n_friction
             col += c.dim
+        # where the rows of the dynamics residual d (natural order) live in X
+        xrow = np.empty(nv, dtype=int)
+        xrow[self.passive_v] = np.arange(n_o)
+        xrow[self.actuated_v] = z0 + np.arange(nu)
+        xrow[lock_v] = z0 + nu + np.arange(n_s)
+        self._al = np.concatenate([self.actuated_v, lock_v])     # natural v of the K_a, K_l rows
+        # one source vector [M upper (C order of M^T) | G_aug (n_g, nv + 2) | J_T aug (m_max, nv + 2)]
+        w = nv + 2
+        off_g, off_t = nv * nv, nv * nv + n_g * w
+        self._source = np.zeros(off_t + m_max * w)
+        self.G_aug = self._source[off_g:off_t].reshape(n_g, w)    # [G | drift | position term]
+        self.G = self.G_aug[:, :nv]
+        self.J_T_aug = self._source[off_t:].reshape(m_max, w)   # [J_T | drift | unused]
+        self._xrow = xrow
+        self._off_g, self._off_t = off_g, off_t
+        self._X_flat = self.X.reshape(-1)
+        self._M_pattern = None
+        # M[:, lock] from the upper triangle (k0 = M[:, l] vdot_l + h + D v - p)
+        rows, cols = np.meshgrid(np.arange(nv), lock_v, indexing="ij")
+        self._M_lock_idx = np.maximum(rows, cols) * nv + np.minimum(rows, cols)
+        self._lock_kd = np.zeros(n_s)
+        self._h_diag = np.concatenate([np.full(nf, self.weights.vdot), np.full(n_l, self.weights.constraint_force),
+                                       np.full(n_c, self.weights.force)])
+        self._diag = np.arange(nr) * (nr + 1)
+        w_tau = self.weights.torque + self.weights.torque_rate
+        self._tau_gain = -self.weights.torque_rate / w_tau
+        # cost rows Z: weights wz and targets ez (Z y + ez, weighted): torque, lock, task rows
+        self._wz = np.concatenate([np.full(nu, w_tau), np.full(n_s, self.weights.constraint_force), np.zeros(m_max)])
+        self._ez = np.zeros(nu + n_s + m_max)
+        self._WZ = np.zeros((nu + n_s + m_max, nr))
+        # per-tick work buffers
+        self._W3 = np.zeros((w, 3))                 # columns [v | vdot_l (locked entries) | 0], rows nv, nv+1: e2, e3
+        self._W3[nv, 1] = 1.0
+        self._W3[nv + 1, 2] = 1.0
+        self._R3 = np.zeros((n_g, 3))
+        self._ones3 = np.ones(3)
+        self._vdot_l = np.zeros(n_s)
+        self._k0 = np.zeros(nv)
+        self._k0_al = np.zeros(nu + n_s)
+        self._tau_term = np.zeros(nu)
+        self._lim = np.zeros(nu)
+        # stacked task parameters (kp, kd, weight, v_ref, a_ref) of every task, bound to the tasks
+        self._task_cols = []
+        self._task_params = np.zeros((5, m_max))
+        self._params_flat = self._task_params.reshape(-1)
+        col = 0
+        for t in self.tasks:
+            t._bind(self._task_params[:, col:col + t.dim], self)
+            self._task_cols.append(np.arange(col, col + t.dim))
+            col += t.dim
+        self._plans: dict[tuple, _Plan] = {}
+        self._plan: _Plan | None = None
+        self._key = None
+        self._model = None
 
     def set_zero_torque(self, mask: np.ndarray) -> None:
         """(nu,) bool: motors forced to zero torque (e.g. the stance toe of Cassie)."""
@@ -153,6 +376,264 @@ class TaskSpaceQP:
                 return t
         raise KeyError(f"no task named {name!r}; tasks: {[t.name for t in self.tasks]}")
 
+    # ------------------------------------------------------------------ plans
+    def _build_plan(self, cache: KinematicsCache, active: tuple) -> _Plan:
+        """Index maps of one activity pattern (computed once per pattern).
+
+        Every loop and contact row is ``direction . (sum of +-frame rows)``: the rows come in
+        blocks ``P_b (3, 3) @ S_b J_frames`` with ``S_b`` a constant selection and ``P_b`` the
+        tick's directions (loop basis in the a frame's axes, contact frame, sole rotation).
+        """
+        nv, w = self.nv, self.nv + 2
+        p = _Plan()
+        loops = [c for c in self.others if isinstance(c, LoopClosure)]
+        frames: list[int] = []
+        rots: list[int] = [cache.frame_id(c.frame_a) for c in loops]   # the loops' a frames first
+
+        def frame(fid: int) -> int:
+            if fid not in frames:
+                frames.append(fid)
+            return frames.index(fid)
+
+        def rot(fid: int) -> int:
+            if fid not in rots[len(loops):]:
+                rots.append(fid)
+            return len(loops) + rots[len(loops):].index(fid)
+
+        blocks = []   # (terms [(frame index, row offset 0 | 3, sign)], G row of each block row or -1)
+        p.generic_constraints, p.loop_kp = [], []
+        g_row = 0
+        for c in self.others:
+            if isinstance(c, LoopClosure):
+                a, b = cache.frame_id(c.frame_a), cache.frame_id(c.frame_b)
+                blocks.append(([(frame(a), 0, 1.0), (frame(b), 0, -1.0)],
+                               [g_row + k if k < c.dim else -1 for k in range(3)]))
+            else:
+                p.generic_constraints.append((c, slice(g_row, g_row + c.dim)))
+            g_row += c.dim
+        p.n_loops = len(loops)
+        p.basis = np.array([c.padded_basis() for c in loops]).reshape(len(loops), 3, 3)
+        on_contacts = active[len(self.tasks):]
+        p.dir_contacts, p.flat_contacts, p.generic_contacts, p.contact_blocks = [], [], [], {}
+        for c, on in zip(self.contacts, on_contacts):
+            rows = list(range(g_row, g_row + c.dim))
+            if on:
+                kb = len(blocks)
+                if isinstance(c, LineContact):
+                    fi, bi = frame(cache.frame_id(c.front)), frame(cache.frame_id(c.back))
+                    blocks.append(([(fi, 0, 1.0)], rows[:3]))
+                    blocks.append(([(bi, 0, 1.0)], [-1] + rows[3:5]))
+                    p.dir_contacts.append((c, kb, kb + 1, fi, bi))
+                    p.contact_blocks[c.name] = (kb, kb + 1)
+                elif isinstance(c, PointContact):
+                    blocks.append(([(frame(cache.frame_id(c.frame)), 0, 1.0)], rows[:3]))
+                    p.dir_contacts.append((c, kb, -1, -1, -1))
+                    p.contact_blocks[c.name] = (kb,)
+                elif isinstance(c, FlatContact):
+                    k = frame(cache.frame_id(c.frame))
+                    blocks.append(([(k, 0, 1.0)], rows[:3]))
+                    blocks.append(([(k, 3, 1.0)], rows[3:6]))
+                    p.flat_contacts.append((kb, rot(cache.frame_id(c.frame))))
+                    p.contact_blocks[c.name] = (kb,)
+                else:
+                    p.generic_contacts.append((c, slice(g_row, g_row + c.dim)))
+            g_row += c.dim
+        # --- tasks (active ones), ordered: frame rows, COM rows, constant rows, generic rows
+        kinds = {"frame": [], "com": [], "constant": [], None: []}
+        for t, on in zip(self.tasks, active[:len(self.tasks)]):
+            if on:
+                src = t.terms_source()
+                kinds[src[0] if src and src[0] in kinds else None].append((t, src))
+        order = kinds["frame"] + kinds["com"] + kinds["constant"] + kinds[None]
+        p.m = m = sum(t.dim for t, _ in order)
+        p.task_cols = (np.concatenate([self._task_cols[self.tasks.index(t)] for t, _ in order])
+                       if order else np.zeros(0, int))
+        p.err_T = np.zeros(m)
+        p.errors = []   # (task, error view, frame index, rotation index)
+        src_rows, row = [], 0
+        for t, src in kinds["frame"]:
+            k = frame(cache.frame_id(src[1]))
+            src_rows.extend(6 * k + int(r) for r in src[2])
+            rf = t.rotation_frame()
+            p.errors.append((t, p.err_T[row:row + t.dim], k, rot(cache.frame_id(rf)) if rf else -1))
+            row += t.dim
+        p.n_frame_rows = row
+        p.frame_src = np.array(src_rows, dtype=int)
+        p.com = []
+        for t, src in kinds["com"]:
+            axes = np.asarray(src[1], int)
+            p.com.append((slice(row, row + t.dim), slice(None) if axes.tolist() == [0, 1, 2] else axes))
+            p.errors.append((t, p.err_T[row:row + t.dim], -1, -1))
+            row += t.dim
+        p.constant_rows = []
+        for t, _ in kinds["constant"]:
+            block = np.zeros((t.dim, w))
+            block[:, :nv] = t.compute_jacobian(cache)
+            block[:, nv] = t.compute_drift(cache)
+            p.constant_rows.append((slice(row, row + t.dim), block))
+            p.errors.append((t, p.err_T[row:row + t.dim], -1, -1))
+            row += t.dim
+        p.generic_tasks = []
+        for t, _ in kinds[None]:
+            p.generic_tasks.append((t, slice(row, row + t.dim)))
+            p.errors.append((t, p.err_T[row:row + t.dim], -1, -1))
+            row += t.dim
+        p.task_params = np.zeros((4, m))            # kp, kd, v_ref, a_ref of the plan's rows
+        p.param_idx = np.array([0, 1, 3, 4])[:, None] * self.m_max + p.task_cols[None, :]
+        p.weight_idx = 2 * self.m_max + p.task_cols
+        p.R3_T = np.zeros((m, 3))
+        p.tmp_m = np.zeros(m)
+        k_z = self.nu + self.n_s
+        p.Z = self.X[self._z0:self._z0 + k_z + m]
+        p.WZ = self._WZ[:k_z + m]
+        p.wz = self._wz[:k_z + m]
+        p.ez = self._ez[:k_z + m]
+        p.w_T = self._wz[k_z:k_z + m]
+        p.r_T = self._ez[k_z:k_z + m]
+        p.J_T = self.J_T_aug[:m]
+        # --- frame set and the block selections
+        p.frames = FrameSet(cache, frames, rots)
+        nb, F = len(blocks), len(frames)
+        p.nb = nb
+        # U (n_g, 6F): G_aug = U @ JA_flat; its entries are the tick's directions +-P, scattered
+        p.P = np.zeros((nb, 3, 3))
+        p.P_ext = np.zeros(2 * 9 * nb)             # [P, -P] flat
+        p.U = np.zeros((self.n_g, 6 * F))
+        u_src, u_dst = [], []
+        support = {}
+        g_mask = np.zeros((self.n_g, nv), dtype=bool)
+        for kb, (terms, rows) in enumerate(blocks):
+            for i, r in enumerate(rows):
+                if r < 0:
+                    continue
+                for (k, off, sign) in terms:
+                    for c3 in range(3):
+                        u_dst.append(r * 6 * F + 6 * k + off + c3)
+                        u_src.append(9 * kb + 3 * i + c3 + (0 if sign > 0 else 9 * nb))
+                    if k not in support:
+                        support[k] = cache.frame_support(frames[k])
+                    g_mask[r] |= support[k]
+        p.u_src = np.array(u_src, int)
+        p.u_dst = np.array(u_dst, int)
+        p.u_vals = np.zeros(len(u_src))
+        for c, sl in p.generic_constraints + p.generic_contacts:
+            g_mask[sl] = True
+        # directions of the point and line contacts: P_flat[dir_idx] = [t1, t2, n (front), t2, n (back)]
+        p.n_dir = len(p.dir_contacts)
+        dir_idx = []
+        for c, kf, kb, fi, bi in p.dir_contacts:
+            dir_idx.extend(range(9 * kf, 9 * kf + 9))
+            if kb >= 0:
+                dir_idx.extend(range(9 * kb + 3, 9 * kb + 9))
+        p.dir_idx = np.array(dir_idx, int)
+        # --- the tick's scatter into X: structurally nonzero entries only
+        if self._M_pattern is None:
+            self._M_pattern = cache.inertia_pattern()
+        t_mask = np.zeros((self.m_max, nv), dtype=bool)
+        row = 0
+        for t, src in kinds["frame"]:
+            t_mask[row:row + t.dim] = cache.frame_support(cache.frame_id(src[1]))
+            row += t.dim
+        for t, src in kinds["com"]:
+            t_mask[row:row + t.dim] = True
+            row += t.dim
+        row += sum(t.dim for t, _ in kinds["constant"])       # written once, in _use_plan
+        for t, _ in kinds[None]:
+            t_mask[row:row + t.dim] = True
+            row += t.dim
+        p.scatter_dst, p.scatter_src = self._scatter_indices(g_mask, t_mask)
+        # per-G-row gains [-kd, -1, -kp] (rhs = gains . [G v, G vdot_l + drift, position term]) and
+        # the pattern's static parts of A (identity on the forces of swing contacts) and bounds
+        p.gains = np.zeros((self.n_g, 3))
+        p.gains[:, 1] = -1.0
+        p.A_f = np.zeros((self.n_c, self.n_c))
+        col = 0
+        for c, on in zip(self.contacts, on_contacts):
+            if not on:
+                p.A_f[col:col + c.dim, col:col + c.dim] = np.eye(c.dim)
+            col += c.dim
+        p.normal_l = np.full(self.n_normal, -BIG)
+        p.normal_u = np.full(self.n_normal, BIG)
+        return p
+
+    def _scatter_indices(self, g_mask: np.ndarray, t_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat X destinations and source-vector offsets of every entry that can be nonzero:
+        M[:, free] and G^T in the dynamics rows, G[:, free] in the G rows, J_T[:, free] in the
+        task rows (``g_mask`` (n_g, nv), ``t_mask`` (m_max, nv): possible nonzeros of G, J_T)."""
+        nv, nf, nr, w = self.nv, self.nf, self.nr, self.nv + 2
+        xrow, free = self._xrow, self.free_v
+        dst, src = [], []
+        i, c = np.nonzero(self._M_pattern[:, free])                 # M[i, free[c]] = U[min, max]
+        j = free[c]
+        dst.append(xrow[i] * nr + c)
+        src.append(np.maximum(i, j) * nv + np.minimum(i, j))
+        k, i = np.nonzero(g_mask)                                   # G[k, i] -> X[d row i, nf + k]
+        dst.append(xrow[i] * nr + nf + k)
+        src.append(self._off_g + k * w + i)
+        k, c = np.nonzero(g_mask[:, free])                          # G[k, free[c]] -> X[G row k, c]
+        dst.append((self.n_o + k) * nr + c)
+        src.append(self._off_g + k * w + free[c])
+        t, c = np.nonzero(t_mask[:, free])                          # J_T[t, free[c]] -> X[task row t, c]
+        dst.append((self._z0 + self.nu + self.n_s + t) * nr + c)
+        src.append(self._off_t + t * w + free[c])
+        return np.concatenate(dst).astype(np.intp), np.concatenate(src).astype(np.intp)
+
+    def _use_plan(self, p: _Plan) -> None:
+        """Write the pattern's static parts into the problem (on a pattern switch)."""
+        self.G_aug[:] = 0.0
+        self.X[:self.nr_eq] = 0.0
+        self.X[self._z0:] = 0.0
+        c0 = self.n_o + self.n_l
+        self.A[c0:c0 + self.n_c, self.nf + self.n_l:] = p.A_f
+        self._wz[self.nu + self.n_s:] = 0.0
+        self._ez[self.nu + self.n_s:] = 0.0
+        zt = self._z0 + self.nu + self.n_s
+        for sl, block in p.constant_rows:
+            self.J_T_aug[sl] = block
+            self.X[zt + sl.start:zt + sl.stop, :self.nf] = block[:, self.free_v]
+        self._plan = p
+
+    def _refresh_parameters(self, p: _Plan) -> None:
+        """Scalar parameters read from the pieces (gains, force bounds): on any change."""
+        row = 0
+        for c in self.others:
+            p.gains[row:row + c.dim, 0] = -float(c.kd)
+            p.gains[row:row + c.dim, 2] = -float(c.kp) if isinstance(c, LoopClosure) else 0.0
+            row += c.dim
+        nrow = 0
+        for c in self.contacts:
+            p.gains[row:row + c.dim, 0] = -float(c.kd) if c.active else 0.0
+            p.gains[row:row + c.dim, 2] = 0.0
+            k = len(c.normal_rows())
+            # the forces enter y negated: -f_max <= -f_n <= -f_min
+            p.normal_l[nrow:nrow + k] = -c.f_max if c.active else -BIG
+            p.normal_u[nrow:nrow + k] = -c.f_min if c.active else BIG
+            row += c.dim
+            nrow += k
+        self.l[self.n_fric:self.n_fric + self.n_normal] = p.normal_l
+        self.u[self.n_fric:self.n_fric + self.n_normal] = p.normal_u
+        if self.locks:
+            self._lock_kd[:] = np.concatenate([np.full(c.dim, -float(c.kd)) for c in self.locks])
+
+    def _prepare(self, cache: KinematicsCache) -> _Plan:
+        key = ([t.active for t in self.tasks], [c.active for c in self.contacts],
+               [(c.kp, c.kd) for c in self.constraints], [(c.kd, c.f_min, c.f_max) for c in self.contacts])
+        if key == self._key and self._model is cache.model:
+            return self._plan
+        if self._model is not cache.model:
+            self._plans.clear()
+            self._plan = None
+            self._model = cache.model
+        active = tuple(key[0]) + tuple(key[1])
+        p = self._plans.get(active)
+        if p is None:
+            p = self._plans[active] = self._build_plan(cache, active)
+        if p is not self._plan:
+            self._use_plan(p)
+        self._refresh_parameters(p)
+        self._key = key
+        return p
+
     # ------------------------------------------------------------------ solve
     def solve(self, cache: KinematicsCache, passive_torque: np.ndarray | None = None) -> QPResult:
         """Assemble and solve at the cache's state; returns torques that are always finite.
@@ -162,21 +643,236 @@ class TaskSpaceQP:
             passive_torque: (nv,) known generalised torques (e.g. compliant springs ``-K q``).
         """
         t0 = time.perf_counter()
+        p = self._prepare(cache)
+        t_frames = self._assemble(cache, p, passive_torque)
+        t1 = time.perf_counter()
+        y, ok = self.solver.solve(self.H, self.g, self.A, self.b, self.C, self.l, self.u, None, None)
+        t2 = time.perf_counter()
+        self.solves += 1
+        timings = {"assemble": t1 - t0, "frames": t_frames, "solve": t2 - t1}
+        if ok:
+            tau = self.K_a @ y
+            tau += self._k0_al[:self.nu]
+            np.minimum(tau, self._lim, out=tau)
+            np.maximum(tau, -self._lim, out=tau)
+            y = y.copy()
+            spring = self.K_l @ y
+            spring += self._k0_al[self.nu:]
+            res = QPResult(tau, None, None, True, self.solver.status, timings)
+            res._lazy = self._expander(p, y, self._vdot_l.copy(), p.P.copy(), spring)
+        else:
+            self.failures += 1
+            log.warning("QP failed (%s) at solve %d; damped previous torques used (%d failures)",
+                        self.solver.status, self.solves, self.failures)
+            tau = self.fallback_decay * self.tau_prev
+            forces = {c.name: np.zeros((len(c.point_forces(np.zeros(c.dim))), 3)) for c in self.contacts}
+            lam = {c.name: np.zeros(c.dim) for c in self.constraints}
+            res = QPResult(tau, np.zeros(self.nv), forces, False, self.solver.status, timings, lam)
+        self.tau_prev[:] = tau
+        return res
+
+    def _expander(self, p: _Plan, y: np.ndarray, vdot_l: np.ndarray, P: np.ndarray, spring: np.ndarray):
+        """Closure computing vdot and the force dictionaries of a solution y (on demand)."""
+        def expand():
+            vdot = np.empty(self.nv)
+            vdot[self.free_v] = y[:self.nf]
+            vdot[self.lock_v] = vdot_l
+            forces = {}
+            for c in self.contacts:
+                f = -y[self._ig[c.name]]
+                blocks = p.contact_blocks.get(c.name)
+                if blocks is None:
+                    forces[c.name] = (np.array(c.point_forces(f)) if c.active
+                                      else np.zeros((len(c.point_forces(np.zeros(c.dim))), 3)))
+                elif len(blocks) == 2:  # line contact: [D_front^T f_front, D_back^T f_back]
+                    forces[c.name] = np.array([P[blocks[0]].T @ f[:3], P[blocks[1]][1:].T @ f[3:5]])
+                else:                   # point contact: D^T f; flat contact: R f (P = R^T)
+                    forces[c.name] = np.array([P[blocks[0]].T @ f[:3]])
+            lam, col, sc = {}, self.nf, 0
+            for c in self.constraints:
+                if isinstance(c, JointLock):
+                    lam[c.name] = spring[sc:sc + c.dim].copy()
+                    sc += c.dim
+                else:
+                    lam[c.name] = -y[col:col + c.dim]
+                    col += c.dim
+            return vdot, forces, lam
+        return expand
+
+    def _assemble(self, cache: KinematicsCache, p: _Plan, passive_torque: np.ndarray | None) -> float:
+        """Fill H, g, A, b, C, l, u at the cache's state; returns the time spent on frame terms."""
+        nv, n_o, nu = self.nv, self.n_o, self.nu
+        v = cache.v
+        d = cache.data
+        fs = p.frames
+        t0 = time.perf_counter()
+        fs.compute(cache)
+        t_frames = time.perf_counter() - t0
+        # ---- directions of the row blocks
+        P = p.P
+        if p.n_loops:
+            np.matmul(p.basis, fs.rot[:p.n_loops].transpose(0, 2, 1), out=P[:p.n_loops])
+        if p.n_dir:
+            pos = fs.pos.tolist()
+            vals = []
+            for c, kf, kb, fi, bi in p.dir_contacts:
+                n0, n1, n2 = c.normal.tolist()
+                if kb >= 0:
+                    (f0, f1, f2), (b0, b1, b2) = pos[fi], pos[bi]
+                    t1, t2, n = _contact_frame(f0 - b0, f1 - b1, f2 - b2, n0, n1, n2)
+                    vals += t1 + t2 + n + t2 + n
+                else:
+                    t1, t2, n = _contact_frame(1.0, 0.0, 0.0, n0, n1, n2)
+                    vals += t1 + t2 + n
+            P.reshape(-1)[p.dir_idx] = vals
+        for kb, kr in p.flat_contacts:
+            P[kb] = fs.rot[kr].T
+            P[kb + 1] = P[kb]
+        # ---- G_aug = [G | drift | position term] of every loop and contact row
+        vdot_l = self._vdot_l
+        W3 = self._W3
+        W3[:nv, 0] = v
+        if self.n_s:
+            np.multiply(v[self.lock_v], self._lock_kd, out=vdot_l)       # vdot_l = -kd v_l
+            W3[self.lock_v, 1] = vdot_l
+        if p.nb:
+            P_ext = p.P_ext
+            half = P_ext.size // 2
+            P_ext[:half] = P.reshape(-1)
+            np.negative(P_ext[:half], out=P_ext[half:])
+            P_ext.take(p.u_src, None, p.u_vals, "clip")
+            p.U.reshape(-1)[p.u_dst] = p.u_vals
+            np.matmul(p.U, fs.JA_flat, out=self.G_aug)
+        for c, sl in p.generic_constraints:
+            self.G[sl] = c.compute_jacobian(cache)
+        for c, sl in p.generic_contacts:
+            c.update(cache)
+            self.G[sl] = c.J
+            self.G_aug[sl, nv] = c.drift
+        # b (G rows) = -kd G v - (G vdot_l + drift) - kp err
+        R3 = self._R3
+        np.matmul(self.G_aug, W3, out=R3)
+        R3 *= p.gains
+        np.matmul(R3, self._ones3, out=self.b[n_o:])
+        for c, sl in p.generic_constraints:
+            J = self.G[sl]
+            self.b[n_o + sl.start:n_o + sl.stop] = (c.desired_acceleration(cache, J) - c.compute_drift(cache)
+                                                    - J @ W3[:nv, 1])
+        # ---- tasks: J_T rows (with their drift), errors, r = Jdot v - a* + J_T vdot_l
+        if p.m:
+            J_T = p.J_T
+            if p.n_frame_rows:
+                fs.JA_flat.take(p.frame_src, 0, J_T[:p.n_frame_rows], "clip")
+            for sl, axes in p.com:
+                J_T[sl, :nv] = d.Jcom[axes]
+                J_T[sl, nv] = d.acom[0][axes]
+            for t, sl in p.generic_tasks:
+                J_T[sl, :nv] = t.compute_jacobian(cache)
+                J_T[sl, nv] = t.compute_drift(cache)
+            for t, out, k, kr in p.errors:
+                t.error_into(cache, out, fs, k, kr)
+            prm = p.task_params
+            self._params_flat.take(p.weight_idx, None, p.w_T, "clip")
+            self._params_flat.take(p.param_idx, None, prm, "clip")
+            R3T = p.R3_T
+            np.matmul(J_T, W3, out=R3T)               # [J v, J vdot_l + drift, unused]
+            r = p.r_T
+            np.subtract(R3T[:, 0], prm[2], out=r)     # J v - v_ref
+            r *= prm[1]                               # Kd (J v - v_ref)
+            np.multiply(prm[0], p.err_T, out=p.tmp_m)
+            r += p.tmp_m                              # + Kp e
+            r += R3T[:, 1]                            # + drift + J vdot_l
+            r -= prm[3]                               # - a_ref
+        # ---- dynamics: X entries from [M | G_aug | J_T], k0 = M[:, l] vdot_l + h + D v - p
+        Mu = d.M.T.reshape(-1)  # Pinocchio's F-ordered inertia: M[i, j] (i <= j) at j * nv + i
+        src = self._source
+        src[:nv * nv] = Mu
+        self._X_flat[p.scatter_dst] = src.take(p.scatter_src, None, None, "clip")
+        k0 = self._k0
+        np.multiply(self.damping, v, out=k0)
+        k0 += d.nle
+        if self.n_s:
+            k0 += Mu[self._M_lock_idx] @ vdot_l
+        if passive_torque is not None:
+            k0 -= passive_torque
+        np.negative(k0[self.passive_v], out=self.b[:n_o])
+        k0_al = self._k0_al
+        k0.take(self._al, None, k0_al, "clip")
+        # torque rows: -lim <= K_a y + k0_a <= lim
+        lim = self._lim
+        np.multiply(self.torque_limit, ~self.zero_torque, out=lim)
+        l_t = self.l[self.nr_in - nu:]
+        np.add(lim, k0_al[:nu], out=l_t)
+        np.negative(l_t, out=l_t)
+        np.subtract(lim, k0_al[:nu], out=self.u[self.nr_in - nu:])
+        # ---- cost: H = Z^T W Z + diag, g = Z^T W e (e = [k0_a - w_dt/w_tau tau_prev, k0_l, r])
+        ez = p.ez
+        np.multiply(self.tau_prev, self._tau_gain, out=self._tau_term)
+        np.add(k0_al[:nu], self._tau_term, out=ez[:nu])
+        ez[nu:nu + self.n_s] = k0_al[nu:]
+        np.multiply(p.wz[:, None], p.Z, out=p.WZ)
+        np.matmul(p.Z.T, p.WZ, out=self.H)
+        self.H.reshape(-1)[self._diag] += self._h_diag
+        np.matmul(p.WZ.T, ez, out=self.g)
+        return t_frames
+
+    # ------------------------------------------------------------------ inspection
+    def problem(self) -> tuple[np.ndarray, ...]:
+        """(H, g, A, b, C, l, u, l_box, u_box) as handed to the solver at the last solve (live
+        buffers, no boxes: ``l_box = u_box = None``); variables ``y = [vdot_free, -lambda, -f]``
+        (see the module docstring and :meth:`expand`)."""
+        return self.H, self.g, self.A, self.b, self.C, self.l, self.u, None, None
+
+    def expand(self, y: np.ndarray, cache: KinematicsCache, passive_torque: np.ndarray | None = None) -> np.ndarray:
+        """Full-layout x = [vdot, tau, lambda, f] (n,) of a reduced solution y (nr,) at the
+        last assembled state (call right after :meth:`solve`, before the next one)."""
+        x = np.zeros(self.n)
+        x[self.free_v] = y[:self.nf]
+        x[self.lock_v] = self._vdot_l
+        d = self.X[self._z0:self._z0 + self.nu + self.n_s] @ y + self._k0_al
+        x[self.i_tau] = d[:self.nu]
+        col, sc, yc = self.i_lam.start, self.nu, self.nf
+        for c in self.constraints:
+            if isinstance(c, JointLock):
+                x[col:col + c.dim] = d[sc:sc + c.dim]
+                sc += c.dim
+            else:
+                x[col:col + c.dim] = -y[yc:yc + c.dim]
+                yc += c.dim
+            col += c.dim
+        x[self.i_f] = -y[self.y_f]
+        return x
+
+    def reference_problem(self, cache: KinematicsCache, passive_torque: np.ndarray | None = None
+                          ) -> tuple[np.ndarray, ...]:
+        """The QP of the module docstring in its full layout ``x = [vdot, tau, lambda, f]``.
+
+        Returns ``(H, g, A, b, C, l, u, l_box, u_box)`` (fresh arrays) at the cache's state
+        with the current ``tau_prev``, built object by object (the straightforward
+        assembly, kept as the reference the reduced problem is tested against). Contacts'
+        ``J``, ``drift`` and directions are updated as a side effect.
+        """
         nv, w = self.nv, self.weights
-        H, g, A, b = self.H, self.g, self.A, self.b
-        H[:] = 0.0
-        g[:] = 0.0
-        # --- cost: tasks on vdot
-        Hvv = H[:nv, :nv]
+        n, n_eq, n_in = self.n, self.n_eq, self.n_in
+        H, g = np.zeros((n, n)), np.zeros(n)
+        A, b = np.zeros((n_eq, n)), np.zeros(n_eq)
+        C, l, u = np.zeros((n_in, n)), np.full(n_in, -BIG), np.zeros(n_in)
+        l_box, u_box = np.full(n, -BIG), np.full(n, BIG)
+        A[self.actuated_v, nv + np.arange(self.nu)] = -1.0
+        row, col = 0, self.i_f.start
+        for c in self.contacts:
+            C[row:row + c.n_friction, col:col + c.dim] = c.friction_matrix()
+            row += c.n_friction
+            col += c.dim
         for t in self.tasks:
             if not t.active:
                 continue
             J = t.compute_jacobian(cache)
             r = t.compute_drift(cache) - t.desired_acceleration(cache, J)
             WJ = t.weight[:, None] * J
-            Hvv += J.T @ WJ
+            H[:nv, :nv] += J.T @ WJ
             g[:nv] += WJ.T @ r
-        Hvv[np.diag_indices(nv)] += w.vdot
+        H[np.arange(nv), np.arange(nv)] += w.vdot
         it = np.arange(self.i_tau.start, self.i_tau.stop)
         H[it, it] = w.torque + w.torque_rate
         g[self.i_tau] = -w.torque_rate * self.tau_prev
@@ -184,7 +880,6 @@ class TaskSpaceQP:
         H[il, il] = w.constraint_force
         jf = np.arange(self.i_f.start, self.i_f.stop)
         H[jf, jf] = w.force
-        # --- dynamics: M vdot - S^T tau - J_h^T lam - J_c^T f = -h - D v
         A[:nv, :nv] = cache.M
         b[:nv] = -cache.h - self.damping * cache.v
         if passive_torque is not None:
@@ -199,50 +894,18 @@ class TaskSpaceQP:
             col += c.dim
         for c in self.contacts:
             c.update(cache)
-            A[:nv, col:col + c.dim] = -c.J.T
-            A[row:row + c.dim, col:col + c.dim] = 0.0
             if c.active:
+                A[:nv, col:col + c.dim] = -c.J.T
                 A[row:row + c.dim, :nv] = c.J
                 b[row:row + c.dim] = -c.kd * (c.J @ cache.v) - c.drift
                 n_idx = col + c.normal_rows()
-                self.l_box[col:col + c.dim] = -BIG
-                self.u_box[col:col + c.dim] = BIG
-                self.l_box[n_idx] = c.f_min
-                self.u_box[n_idx] = c.f_max
+                l_box[n_idx] = c.f_min
+                u_box[n_idx] = c.f_max
             else:
-                A[row:row + c.dim, :nv] = 0.0
                 A[row:row + c.dim, col:col + c.dim] = np.eye(c.dim)
-                b[row:row + c.dim] = 0.0
-                self.l_box[col:col + c.dim] = -BIG
-                self.u_box[col:col + c.dim] = BIG
             row += c.dim
             col += c.dim
         lim = np.where(self.zero_torque, 0.0, self.torque_limit)
-        self.l_box[self.i_tau] = -lim
-        self.u_box[self.i_tau] = lim
-        t1 = time.perf_counter()
-        x, ok = self.solver.solve(H, g, A, b, self.C, self.l, self.u, self.l_box, self.u_box)
-        t2 = time.perf_counter()
-        self.solves += 1
-        if ok:
-            tau = np.clip(x[self.i_tau], -lim, lim)
-            vdot = x[:nv].copy()
-            f = x[self.i_f]
-        else:
-            self.failures += 1
-            log.warning("QP failed (%s) at solve %d; damped previous torques used (%d failures)",
-                        self.solver.status, self.solves, self.failures)
-            tau = self.fallback_decay * self.tau_prev
-            vdot = np.zeros(nv)
-            f = np.zeros(self.n_c)
-        self.tau_prev = tau.copy()
-        forces, col = {}, 0
-        for c in self.contacts:
-            forces[c.name] = np.array(c.point_forces(f[col:col + c.dim]))
-            col += c.dim
-        lam, col = {}, self.i_lam.start
-        for c in self.constraints:
-            lam[c.name] = x[col:col + c.dim].copy() if ok else np.zeros(c.dim)
-            col += c.dim
-        return QPResult(tau, vdot, forces, ok, self.solver.status,
-                        {"assemble": t1 - t0, "solve": t2 - t1}, lam)
+        l_box[self.i_tau] = -lim
+        u_box[self.i_tau] = lim
+        return H, g, A, b, C, l, u, l_box, u_box

@@ -3,17 +3,23 @@
 Problem form::
 
     min_x 1/2 x^T H x + g^T x   s.t.   A x = b,   l <= C x <= u,   l_box <= x <= u_box
+
+(``l_box = u_box = None``: no box constraints).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from proxsuite import proxqp
 
 log = logging.getLogger(__name__)
+_SOLVED = proxqp.QPSolverOutput.PROXQP_SOLVED
+_WARM = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+_COLD = proxqp.InitialGuess.NO_INITIAL_GUESS
 
 
 @dataclass
@@ -23,6 +29,12 @@ class SolverSettings:
     max_iter: int = 200
     warm_start: bool = True
 
+    def __post_init__(self) -> None:
+        if not (self.eps_abs > 0 and self.eps_rel >= 0):
+            raise ValueError(f"eps_abs must be > 0 and eps_rel >= 0, got {self.eps_abs}, {self.eps_rel}")
+        if not (isinstance(self.max_iter, int) and self.max_iter > 0):
+            raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
+
 
 class QPSolver:
     """Interface: ``solve(...) -> (x, ok)``; ``status`` holds the last solver status text."""
@@ -30,23 +42,29 @@ class QPSolver:
     status: str = ""
     iterations: int = 0
 
-    def solve(self, H, g, A, b, C, l, u, l_box, u_box) -> tuple[np.ndarray, bool]:
+    def solve(self, H, g, A, b, C, l, u, l_box=None, u_box=None) -> tuple[np.ndarray, bool]:
         raise NotImplementedError
 
 
 class ProxQPSolver(QPSolver):
-    """ProxQP dense with box constraints; warm-started from the previous solution.
+    """ProxQP dense, with or without box constraints; warm-started from the previous solution.
 
-    The first call initialises the solver (no warm start exists yet); a size change
-    re-initialises it; a warm-started solve that fails is retried once from cold
-    (counted in ``cold_retries``).
+    The first call initialises the solver (no warm start exists yet, so none is used); a
+    size change (or boxes appearing or vanishing) re-initialises it; a warm-started solve
+    that fails is retried once from cold (counted in ``cold_retries``). Later calls pass
+    the new matrices with ``update`` (same preconditioner). The returned ``x`` is the
+    solver's own buffer: copy it to keep it past the next solve.
     """
 
     def __init__(self, settings: SolverSettings | None = None) -> None:
         self.settings = settings or SolverSettings()
         self._qp: proxqp.dense.QP | None = None
-        self._dims: tuple[int, int, int] | None = None
+        self._dims: tuple | None = None
         self.cold_retries = 0
+
+    def proxqp_settings(self) -> dict:
+        """ProxQP settings this wrapper changes beyond :class:`SolverSettings` (none)."""
+        return {}
 
     def _configure(self, qp: proxqp.dense.QP) -> None:
         s = qp.settings
@@ -54,37 +72,49 @@ class ProxQPSolver(QPSolver):
         s.eps_rel = self.settings.eps_rel
         s.max_iter = self.settings.max_iter
         s.verbose = False
-        s.initial_guess = proxqp.InitialGuess.NO_INITIAL_GUESS
+        s.initial_guess = _COLD
 
-    def solve(self, H, g, A, b, C, l, u, l_box, u_box):
-        dims = (H.shape[0], A.shape[0], C.shape[0])
-        if self._qp is None or dims != self._dims:
-            self._qp = proxqp.dense.QP(*dims, True)
-            self._configure(self._qp)
+    def _init(self, dims, H, g, A, b, C, l, u, l_box, u_box) -> None:
+        box = dims[3]
+        self._qp = proxqp.dense.QP(dims[0], dims[1], dims[2], box)
+        self._configure(self._qp)
+        if box:
             self._qp.init(H, g, A, b, C, l, u, l_box, u_box)
-            self._dims = dims
         else:
-            self._qp.update(H, g, A, b, C, l, u, l_box, u_box, update_preconditioner=False)
-        self._qp.solve()
-        res = self._qp.results
-        ok = res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED
-        if not ok and self._qp.settings.initial_guess != proxqp.InitialGuess.NO_INITIAL_GUESS:
+            self._qp.init(H, g, A, b, C, l, u)
+        self._dims = dims
+
+    def solve(self, H, g, A, b, C, l, u, l_box=None, u_box=None):
+        box = l_box is not None or u_box is not None
+        if box and (l_box is None or u_box is None):
+            raise ValueError("give both l_box and u_box, or neither")
+        dims = (H.shape[0], A.shape[0], C.shape[0], box)
+        qp = self._qp
+        if qp is None or dims != self._dims:
+            self._init(dims, H, g, A, b, C, l, u, l_box, u_box)
+            qp = self._qp
+        elif box:
+            qp.update(H, g, A, b, C, l, u, l_box, u_box, update_preconditioner=False)
+        else:
+            qp.update(H, g, A, b, C, l, u, update_preconditioner=False)
+        qp.solve()
+        res = qp.results
+        info = res.info
+        ok = info.status == _SOLVED
+        if not ok and qp.settings.initial_guess != _COLD:
             # a warm start from a far-away previous solution can stall: retry cold
             self.cold_retries += 1
-            self._qp = proxqp.dense.QP(*dims, True)
-            self._configure(self._qp)
-            self._qp.init(H, g, A, b, C, l, u, l_box, u_box)
-            self._qp.solve()
-            res = self._qp.results
-            ok = res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED
-        self.status = str(res.info.status).split(".")[-1]
-        self.iterations = int(res.info.iter)
+            self._init(dims, H, g, A, b, C, l, u, l_box, u_box)
+            qp = self._qp
+            qp.solve()
+            res = qp.results
+            info = res.info
+            ok = info.status == _SOLVED
+        self.status = "PROXQP_SOLVED" if ok else str(info.status).split(".")[-1]
+        self.iterations = info.iter
         x = res.x
-        if ok and not np.all(np.isfinite(x)):
+        if ok and not math.isfinite(x.sum()):
             ok = False
             self.status = "NON_FINITE_SOLUTION"
-        if ok and self.settings.warm_start:
-            self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        elif not ok:
-            self._qp.settings.initial_guess = proxqp.InitialGuess.NO_INITIAL_GUESS
+        qp.settings.initial_guess = _WARM if ok and self.settings.warm_start else _COLD
         return x, ok

@@ -20,20 +20,72 @@ import pinocchio as pin
 from .kinematics import KinematicsCache
 
 
+_PARAMS = ("kp", "kd", "weight", "v_ref", "a_ref")
+
+
+def _param(row: int, doc: str) -> property:
+    def get(self) -> np.ndarray:
+        return self._params[row]
+
+    def set(self, value) -> None:
+        self._params[row] = np.broadcast_to(np.asarray(value, float), (self.dim,))
+
+    return property(get, set, doc=doc)
+
+
 class Task:
-    """Base class. Subclasses set ``dim`` and implement the three ``compute_*`` methods."""
+    """Base class. Subclasses set ``dim`` and implement the three ``compute_*`` methods.
+
+    ``kp``, ``kd``, ``weight``, ``v_ref`` and ``a_ref`` are (dim,) arrays; assigning one
+    writes into it (``task.kp = 10`` and ``task.kp[:2] = 0`` both work). A
+    :class:`~wbc.qp.TaskSpaceQP` moves them into its stacked parameter arrays so that it
+    reads every task's parameters in one operation.
+    """
 
     dim: int = 0
 
     def __init__(self, name: str, kp: float | np.ndarray, kd: float | np.ndarray,
                  weight: float | np.ndarray = 1.0) -> None:
         self.name = name
-        self.kp = np.broadcast_to(np.asarray(kp, float), (self.dim,)).copy()
-        self.kd = np.broadcast_to(np.asarray(kd, float), (self.dim,)).copy()
-        self.weight = np.broadcast_to(np.asarray(weight, float), (self.dim,)).copy()
-        self.v_ref = np.zeros(self.dim)
-        self.a_ref = np.zeros(self.dim)
+        self._params = np.zeros((len(_PARAMS), self.dim))
+        self._owner = None
+        self.kp, self.kd, self.weight = kp, kd, weight
         self.active = True
+
+    kp = _param(0, "(dim,) position gains.")
+    kd = _param(1, "(dim,) velocity gains.")
+    weight = _param(2, "(dim,) cost weights.")
+    v_ref = _param(3, "(dim,) reference velocity.")
+    a_ref = _param(4, "(dim,) reference (feed-forward) acceleration.")
+
+    def _bind(self, storage: np.ndarray, owner) -> None:
+        """Keep the parameters in ``storage`` (5, dim), a view owned by ``owner`` (a QP)."""
+        if self._owner is not None and self._owner is not owner:
+            raise ValueError(f"task {self.name!r} already belongs to another TaskSpaceQP")
+        storage[:] = self._params
+        self._params = storage
+        self._owner = owner
+
+    # --- batched assembly (TaskSpaceQP): where the Jacobian and drift rows come from
+    def terms_source(self) -> tuple | None:
+        """How the QP gets ``J`` and ``Jdot v`` without calling this task each tick.
+
+        ``("frame", frame_name, rows)``: rows (of the 6 LWA rows, linear then angular) of
+        the frame's stacked terms; ``("com", axes)``: rows of the COM Jacobian and drift;
+        ``("constant",)``: ``compute_jacobian`` is constant and the drift is zero; ``None``
+        (default): ``compute_jacobian`` and ``compute_drift`` are called every tick.
+        """
+        return None
+
+    def rotation_frame(self) -> str | None:
+        """Frame whose world rotation :meth:`error_into` reads from the QP's frame set."""
+        return None
+
+    def error_into(self, cache: KinematicsCache, out: np.ndarray, frames=None, k: int = -1, kr: int = -1) -> None:
+        """Write :meth:`compute_error` into ``out`` (dim,); ``frames`` (a
+        :class:`~wbc.kinematics.FrameSet`) holds this task's frame at ``k`` and its
+        rotation at ``kr`` when :meth:`terms_source` / :meth:`rotation_frame` name them."""
+        out[:] = self.compute_error(cache)
 
     def compute_error(self, cache: KinematicsCache) -> np.ndarray:
         """(dim,) current output minus its reference."""
@@ -64,17 +116,31 @@ class Task:
         raise NotImplementedError
 
 
+def _axes(axes: Sequence[int]) -> tuple[np.ndarray, slice | np.ndarray]:
+    """Axes as an index array and as the cheapest index (a slice when they are 0, 1, 2)."""
+    axes = np.asarray(axes, dtype=int)
+    if axes.ndim != 1 or axes.size == 0 or np.any((axes < 0) | (axes > 2)) or len(set(axes.tolist())) != axes.size:
+        raise ValueError(f"axes must be distinct values in 0, 1, 2, got {axes.tolist()}")
+    return axes, (slice(None) if axes.tolist() == [0, 1, 2] else axes)
+
+
 class ComTask(Task):
     """Centre-of-mass position (3) in the world frame (optionally a subset of its axes)."""
 
     def __init__(self, kp, kd, weight=1.0, axes: Sequence[int] = (0, 1, 2), name: str = "com") -> None:
-        self.axes = np.asarray(axes, dtype=int)
+        self.axes, self._ax = _axes(axes)
         self.dim = len(self.axes)
         super().__init__(name, kp, kd, weight)
         self.target = np.zeros(self.dim)
 
     def _set_position(self, pos) -> None:
         self.target[:] = np.asarray(pos, float)[self.axes] if np.size(pos) == 3 else pos
+
+    def terms_source(self):
+        return ("com", self.axes)
+
+    def error_into(self, cache, out, frames=None, k=-1, kr=-1):
+        np.subtract(cache.com[self._ax], self.target, out=out)
 
     def compute_error(self, cache):
         return cache.com[self.axes] - self.target
@@ -86,15 +152,12 @@ class ComTask(Task):
         return cache.com_drift[self.axes]
 
 
-class FramePositionTask(Task):
-    """World position (3) of a frame's origin (optionally a subset of its axes)."""
-
-    def __init__(self, frame: str, kp, kd, weight=1.0, axes: Sequence[int] = (0, 1, 2), name: str | None = None):
+class _FrameTask(Task):
+    def __init__(self, frame: str, kp, kd, weight, axes: Sequence[int], name: str) -> None:
         self.frame = frame
-        self.axes = np.asarray(axes, dtype=int)
+        self.axes, self._ax = _axes(axes)
         self.dim = len(self.axes)
-        super().__init__(name or f"{frame}-position", kp, kd, weight)
-        self.target = np.zeros(self.dim)
+        super().__init__(name, kp, kd, weight)
         self._fid: int | None = None
 
     def fid(self, cache: KinematicsCache) -> int:
@@ -102,8 +165,23 @@ class FramePositionTask(Task):
             self._fid = cache.frame_id(self.frame)
         return self._fid
 
+
+class FramePositionTask(_FrameTask):
+    """World position (3) of a frame's origin (optionally a subset of its axes)."""
+
+    def __init__(self, frame: str, kp, kd, weight=1.0, axes: Sequence[int] = (0, 1, 2), name: str | None = None):
+        super().__init__(frame, kp, kd, weight, axes, name or f"{frame}-position")
+        self.target = np.zeros(self.dim)
+
     def _set_position(self, pos) -> None:
         self.target[:] = np.asarray(pos, float)[self.axes] if np.size(pos) == 3 else pos
+
+    def terms_source(self):
+        return ("frame", self.frame, self.axes)
+
+    def error_into(self, cache, out, frames=None, k=-1, kr=-1):
+        pos = frames.pos[k] if frames is not None and k >= 0 else cache.placement(self.fid(cache)).translation
+        np.subtract(pos[self._ax], self.target, out=out)
 
     def compute_error(self, cache):
         return cache.placement(self.fid(cache)).translation[self.axes] - self.target
@@ -115,7 +193,7 @@ class FramePositionTask(Task):
         return cache.drift(self.fid(cache)).linear[self.axes]
 
 
-class FrameOrientationTask(Task):
+class FrameOrientationTask(_FrameTask):
     """Orientation of a frame (3 world-axis angular rows, optionally a subset).
 
     Error: ``e = log3(R R_ref^T)`` (3,), the world-frame rotation vector from the reference
@@ -123,23 +201,24 @@ class FrameOrientationTask(Task):
     """
 
     def __init__(self, frame: str, kp, kd, weight=1.0, axes: Sequence[int] = (0, 1, 2), name: str | None = None):
-        self.frame = frame
-        self.axes = np.asarray(axes, dtype=int)
-        self.dim = len(self.axes)
-        super().__init__(name or f"{frame}-orientation", kp, kd, weight)
+        super().__init__(frame, kp, kd, weight, axes, name or f"{frame}-orientation")
         self.target = np.eye(3)
-        self._fid: int | None = None
-
-    def fid(self, cache: KinematicsCache) -> int:
-        if self._fid is None:
-            self._fid = cache.frame_id(self.frame)
-        return self._fid
 
     def _set_position(self, pos) -> None:
         rot = np.asarray(pos, float)
         if rot.shape != (3, 3):
             raise ValueError(f"orientation reference must be a (3, 3) rotation, got shape {rot.shape}")
         self.target[:] = rot
+
+    def terms_source(self):
+        return ("frame", self.frame, 3 + self.axes)
+
+    def rotation_frame(self):
+        return self.frame
+
+    def error_into(self, cache, out, frames=None, k=-1, kr=-1):
+        rot = frames.rot[kr] if frames is not None and kr >= 0 else cache.placement(self.fid(cache)).rotation
+        out[:] = pin.log3(rot.dot(self.target.T))[self._ax]
 
     def compute_error(self, cache):
         rot = cache.placement(self.fid(cache)).rotation
@@ -171,6 +250,12 @@ class JointTask(Task):
 
     def _set_position(self, pos) -> None:
         self.target[:] = pos
+
+    def terms_source(self):
+        return ("constant",)
+
+    def error_into(self, cache, out, frames=None, k=-1, kr=-1):
+        np.subtract(cache.q[self.iq], self.target, out=out)
 
     def compute_error(self, cache):
         return cache.q[self.iq] - self.target
