@@ -205,7 +205,9 @@ class TaskSpaceQP:
             raise ValueError(f"actuated_v must hold distinct indices in [0, {nv}), got {act.tolist()}")
         self.actuated_v = act.astype(int)
         self.nu = len(self.actuated_v)
-        self.torque_limit = _check_vector(torque_limit, self.nu, "torque_limit", positive=True)
+        self._torque_limit = _check_vector(torque_limit, self.nu, "torque_limit", positive=True)
+        self.torque_limit = self._torque_limit.view()
+        self.torque_limit.flags.writeable = False
         self.tasks = list(tasks)
         self.contacts = list(contacts)
         self.constraints = list(constraints)
@@ -230,7 +232,9 @@ class TaskSpaceQP:
             raise ValueError(f"fallback_decay must be in [0, 1], got {fallback_decay!r}")
         self.solver = solver or ProxQPSolver()
         self.fallback_decay = fallback_decay
-        self.zero_torque = np.zeros(self.nu, dtype=bool)
+        self._zero_torque = np.zeros(self.nu, dtype=bool)
+        self.zero_torque = self._zero_torque.view()
+        self.zero_torque.flags.writeable = False
         self.tau_prev = np.zeros(self.nu)
         self.solves = 0
         self.failures = 0
@@ -345,7 +349,8 @@ class TaskSpaceQP:
         self._k0 = np.zeros(nv)
         self._k0_al = np.zeros(nu + n_s)
         self._tau_term = np.zeros(nu)
-        self._lim = np.zeros(nu)
+        self._lim = self._torque_limit.copy()      # limits with the zero-torque motors at 0
+        self._nlim = -self._lim
         # stacked task parameters (kp, kd, weight, v_ref, a_ref) of every task, bound to the tasks
         self._task_cols = []
         self._task_params = np.zeros((5, m_max))
@@ -362,7 +367,20 @@ class TaskSpaceQP:
 
     def set_zero_torque(self, mask: np.ndarray) -> None:
         """(nu,) bool: motors forced to zero torque (e.g. the stance toe of Cassie)."""
-        self.zero_torque[:] = mask
+        mask = np.asarray(mask)
+        if mask.shape != (self.nu,):
+            raise ValueError(f"zero-torque mask must be ({self.nu},), got shape {mask.shape}")
+        self._zero_torque[:] = mask.astype(bool)
+        self._update_limits()
+
+    def set_torque_limit(self, torque_limit: np.ndarray) -> None:
+        """(nu,) positive joint-side torque limits (``torque_limit`` is read-only: use this)."""
+        self._torque_limit[:] = _check_vector(torque_limit, self.nu, "torque_limit", positive=True)
+        self._update_limits()
+
+    def _update_limits(self) -> None:
+        np.multiply(self._torque_limit, ~self._zero_torque, out=self._lim)
+        np.negative(self._lim, out=self._nlim)
 
     def contact(self, name: str) -> Contact:
         for c in self.contacts:
@@ -496,8 +514,8 @@ class TaskSpaceQP:
         nb, F = len(blocks), len(frames)
         p.nb = nb
         # U (n_g, 6F): G_aug = U @ JA_flat; its entries are the tick's directions +-P, scattered
-        p.P = np.zeros((nb, 3, 3))
         p.P_ext = np.zeros(2 * 9 * nb)             # [P, -P] flat
+        p.P = p.P_ext[:9 * nb].reshape(nb, 3, 3)
         p.U = np.zeros((self.n_g, 6 * F))
         u_src, u_dst = [], []
         support = {}
@@ -654,7 +672,7 @@ class TaskSpaceQP:
             tau = self.K_a @ y
             tau += self._k0_al[:self.nu]
             np.minimum(tau, self._lim, out=tau)
-            np.maximum(tau, -self._lim, out=tau)
+            np.maximum(tau, self._nlim, out=tau)
             y = y.copy()
             spring = self.K_l @ y
             spring += self._k0_al[self.nu:]
@@ -724,7 +742,7 @@ class TaskSpaceQP:
                 else:
                     t1, t2, n = _contact_frame(1.0, 0.0, 0.0, n0, n1, n2)
                     vals += t1 + t2 + n
-            P.reshape(-1)[p.dir_idx] = vals
+            p.P_ext[p.dir_idx] = vals
         for kb, kr in p.flat_contacts:
             P[kb] = fs.rot[kr].T
             P[kb + 1] = P[kb]
@@ -738,7 +756,6 @@ class TaskSpaceQP:
         if p.nb:
             P_ext = p.P_ext
             half = P_ext.size // 2
-            P_ext[:half] = P.reshape(-1)
             np.negative(P_ext[:half], out=P_ext[half:])
             P_ext.take(p.u_src, None, p.u_vals, "clip")
             p.U.reshape(-1)[p.u_dst] = p.u_vals
@@ -799,12 +816,8 @@ class TaskSpaceQP:
         k0_al = self._k0_al
         k0.take(self._al, None, k0_al, "clip")
         # torque rows: -lim <= K_a y + k0_a <= lim
-        lim = self._lim
-        np.multiply(self.torque_limit, ~self.zero_torque, out=lim)
-        l_t = self.l[self.nr_in - nu:]
-        np.add(lim, k0_al[:nu], out=l_t)
-        np.negative(l_t, out=l_t)
-        np.subtract(lim, k0_al[:nu], out=self.u[self.nr_in - nu:])
+        np.subtract(self._nlim, k0_al[:nu], out=self.l[self.nr_in - nu:])
+        np.subtract(self._lim, k0_al[:nu], out=self.u[self.nr_in - nu:])
         # ---- cost: H = Z^T W Z + diag, g = Z^T W e (e = [k0_a - w_dt/w_tau tau_prev, k0_l, r])
         ez = p.ez
         np.multiply(self.tau_prev, self._tau_gain, out=self._tau_term)
@@ -905,7 +918,7 @@ class TaskSpaceQP:
                 A[row:row + c.dim, col:col + c.dim] = np.eye(c.dim)
             row += c.dim
             col += c.dim
-        lim = np.where(self.zero_torque, 0.0, self.torque_limit)
+        lim = self._lim
         l_box[self.i_tau] = -lim
         u_box[self.i_tau] = lim
         return H, g, A, b, C, l, u, l_box, u_box
