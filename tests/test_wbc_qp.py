@@ -300,3 +300,22 @@ def test_orientation_task_error_fast_path_matches(cassie):
     np.testing.assert_allclose(out, t.compute_error(cache), atol=1e-15)
     with pytest.raises(ValueError, match="axes"):
         FrameOrientationTask("pelvis", 1.0, 1.0, axes=(0, 3))
+
+
+def test_contact_and_constraint_parameters_take_effect(cassie):
+    """Force bounds, friction and gains read from the pieces are refreshed when they change."""
+    ctrl, q0 = fresh(cassie)
+    v = np.zeros(cassie.model.nv)
+    left = ctrl.contacts["left"]
+    res = ctrl.compute(q0, v)
+    fn = lambda r: sum((D @ F)[-1] for D, F in zip(left.directions(), r.contact_forces["left"]))  # noqa: E731
+    left.update(ctrl.cache)
+    assert fn(res) < 200.0
+    left.f_min = 250.0
+    res = ctrl.compute(q0, v)
+    check_physics(ctrl, res, v, {"left", "right"})
+    assert fn(res) >= 250.0 - TOL
+    left.f_min = 10.0
+    left.mu = 0.05  # a tight pyramid: the tangential forces shrink
+    res = ctrl.compute(q0, v)
+    check_physics(ctrl, res, v, {"left", "right"})

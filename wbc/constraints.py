@@ -13,13 +13,14 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .kinematics import KinematicsCache
+from .kinematics import KinematicsCache, Watched
 
 
 class HolonomicConstraint:
     """Base class: ``dim`` rows, ``compute_error``, ``compute_jacobian``, ``compute_drift``."""
 
     dim: int = 0
+    kp, kd = Watched(), Watched()
 
     def __init__(self, name: str, kp: float, kd: float) -> None:
         self.name, self.kp, self.kd = name, kp, kd

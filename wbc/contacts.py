@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import KinematicsCache
+from .kinematics import KinematicsCache, Watched
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -37,6 +37,7 @@ class Contact:
 
     dim: int = 0
     n_friction: int = 0
+    active, mu, kd, f_min, f_max = Watched(), Watched(), Watched(), Watched(), Watched()
 
     def __init__(self, name: str, mu: float, kd: float, normal: np.ndarray | None = None,
                  f_min: float = 0.0, f_max: float = 2000.0) -> None:

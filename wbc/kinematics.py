@@ -9,6 +9,29 @@ import pinocchio as pin
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
+#: Bumped whenever a :class:`Watched` attribute changes value (task and contact activity,
+#: constraint and contact gains, force bounds, friction): a QP re-reads them only then.
+EPOCH = [0]
+_MISSING = object()
+
+
+class Watched:
+    """A plain attribute whose changes bump :data:`EPOCH` (for scalars and flags)."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.slot = "_w_" + name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:
+            return self
+        return getattr(obj, self.slot)
+
+    def __set__(self, obj, value) -> None:
+        old = getattr(obj, self.slot, _MISSING)
+        if old is _MISSING or old != value or type(old) is not type(value):
+            setattr(obj, self.slot, value)
+            EPOCH[0] += 1
+
 
 class KinematicsCache:
     """Dynamics and kinematics terms of one state ``(q, v)``.
@@ -146,7 +169,8 @@ class FrameSet:
     column ``nv + 1`` of the three linear rows (zero in the angular rows): a row of
     ``JA_flat`` (6F, nv + 2) times ``[x; 1; 1]`` is "row of J x + drift + position".
     ``J``, ``drift`` and ``pos`` are views of it; ``rot`` (R, 3, 3) holds the world
-    rotations of the ``rotations`` frames.
+    rotations of the ``rotations`` frames. With ``com``, three more rows of ``JA_flat``
+    (from ``com_row``) hold the COM Jacobian, drift and position.
 
     With a free-flyer root, positions need no placement look-up: for any frame the LWA
     Jacobian's linear rows in the base's angular columns are ``-[p - p_base]x R_base``
@@ -154,12 +178,16 @@ class FrameSet:
     (exact to rounding; checked against ``oMf`` in the tests).
     """
 
-    def __init__(self, cache: KinematicsCache, frames: Sequence[int], rotations: Sequence[int] = ()) -> None:
+    def __init__(self, cache: KinematicsCache, frames: Sequence[int], rotations: Sequence[int] = (),
+                 com: bool = False) -> None:
         self.ids = [int(f) for f in frames]
         self.rot_ids = [int(f) for f in rotations]
+        self.com = com
         nf, nr, nv = len(self.ids), len(self.rot_ids), cache.nv
-        self.JA = np.zeros((nf, 6, nv + 2))
-        self.JA_flat = self.JA.reshape(6 * nf, nv + 2)
+        self.JA_flat = np.zeros((6 * nf + (3 if com else 0), nv + 2))
+        self.JA_frames = self.JA_flat[:6 * nf]   # (6F, nv + 2): the frames only
+        self.JA = self.JA_frames.reshape(nf, 6, nv + 2)
+        self.com_row = 6 * nf  # with com: rows com_row.. +3 hold [J_com | COM drift | COM position]
         self.J = self.JA[:, :, :nv]
         self.drift = self.JA[:, :, nv]
         self.pos = self.JA[:, :3, nv + 1]
@@ -169,7 +197,7 @@ class FrameSet:
         self._H_flat = self._H.reshape(4 * nr, 4)
         self.rot = self._H[:, :3, :3]
         # free-flyer position trick: X = J_lin[:, 3:6] R_base^T for every frame, then vee(-X)
-        self._A = self.JA_flat[:, 3:6]
+        self._A = self.JA_flat[:6 * nf, 3:6]
         self._X = np.zeros((6 * nf, 3))
         self._vee_idx = np.array([[(6 * k + 2) * 3 + 1, 6 * k * 3 + 2, (6 * k + 1) * 3] for k in range(nf)],
                                  dtype=int).reshape(-1)
@@ -186,10 +214,16 @@ class FrameSet:
             return
         m, d = cache.model, cache.data
         ids = self.ids
-        if ids:
+        if self.com:
+            jac, acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
+            np.concatenate([jac(m, d, i, LWA) for i in ids] + [d.Jcom], out=self._J_out)
+            np.concatenate([acc(m, d, i, LWA).vector for i in ids] + [d.acom[0]], out=self._drift_out)
+            self.JA_flat[self.com_row:, -1] = d.com[0]
+        elif ids:
             jac, acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
             np.concatenate([jac(m, d, i, LWA) for i in ids], out=self._J_out)
             np.concatenate([acc(m, d, i, LWA).vector for i in ids], out=self._drift_out)
+        if ids:
             if self._ff:
                 np.matmul(self._A, self.JA[0, 3:6, 3:6].T, out=self._X)
                 self._X.take(self._vee_idx, None, self._vee.reshape(-1), "clip")

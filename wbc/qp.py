@@ -70,7 +70,7 @@ import numpy as np
 
 from .constraints import HolonomicConstraint, JointLock, LoopClosure
 from .contacts import Contact, FlatContact, LineContact, PointContact
-from .kinematics import FrameSet, KinematicsCache
+from .kinematics import EPOCH, FrameSet, KinematicsCache
 from .solvers import ProxQPSolver, QPSolver
 from .tasks import Task
 
@@ -345,7 +345,8 @@ class TaskSpaceQP:
         self._W3[nv + 1, 2] = 1.0
         self._R3 = np.zeros((n_g, 3))
         self._ones3 = np.ones(3)
-        self._vdot_l = np.zeros(n_s)
+        self._z = self._W3[:nv, 1]                 # vdot of the locked joints (0 elsewhere)
+        self._lz = np.zeros(nv)                    # -kd at the locked joints
         self._k0 = np.zeros(nv)
         self._k0_al = np.zeros(nu + n_s)
         self._tau_term = np.zeros(nu)
@@ -362,7 +363,7 @@ class TaskSpaceQP:
             col += t.dim
         self._plans: dict[tuple, _Plan] = {}
         self._plan: _Plan | None = None
-        self._key = None
+        self._epoch = -1
         self._model = None
 
     def set_zero_torque(self, mask: np.ndarray) -> None:
@@ -468,21 +469,18 @@ class TaskSpaceQP:
                        if order else np.zeros(0, int))
         p.err_T = np.zeros(m)
         p.errors = []   # (task, error view, frame index, rotation index)
-        src_rows, row = [], 0
+        src_rows, row = [], 0   # rows of the frame set's JA_flat (COM rows: "com" + axis, resolved below)
         for t, src in kinds["frame"]:
             k = frame(cache.frame_id(src[1]))
             src_rows.extend(6 * k + int(r) for r in src[2])
             rf = t.rotation_frame()
             p.errors.append((t, p.err_T[row:row + t.dim], k, rot(cache.frame_id(rf)) if rf else -1))
             row += t.dim
-        p.n_frame_rows = row
-        p.frame_src = np.array(src_rows, dtype=int)
-        p.com = []
         for t, src in kinds["com"]:
-            axes = np.asarray(src[1], int)
-            p.com.append((slice(row, row + t.dim), slice(None) if axes.tolist() == [0, 1, 2] else axes))
+            src_rows.extend(("com", int(a)) for a in src[1])
             p.errors.append((t, p.err_T[row:row + t.dim], -1, -1))
             row += t.dim
+        p.n_frame_rows = row
         p.constant_rows = []
         for t, _ in kinds["constant"]:
             block = np.zeros((t.dim, w))
@@ -510,8 +508,9 @@ class TaskSpaceQP:
         p.r_T = self._ez[k_z:k_z + m]
         p.J_T = self.J_T_aug[:m]
         # --- frame set and the block selections
-        p.frames = FrameSet(cache, frames, rots)
+        p.frames = FrameSet(cache, frames, rots, com=bool(kinds["com"]))
         nb, F = len(blocks), len(frames)
+        p.frame_src = np.array([6 * F + r[1] if isinstance(r, tuple) else r for r in src_rows], dtype=int)
         p.nb = nb
         # U (n_g, 6F): G_aug = U @ JA_flat; its entries are the tick's directions +-P, scattered
         p.P_ext = np.zeros(2 * 9 * nb)             # [P, -P] flat
@@ -628,28 +627,34 @@ class TaskSpaceQP:
             p.normal_u[nrow:nrow + k] = -c.f_min if c.active else BIG
             row += c.dim
             nrow += k
+        row, col = self.nr_eq, self.nf + self.n_l
+        for c in self.contacts:  # friction pyramids, -F (the forces enter y negated)
+            self.X[row:row + c.n_friction, col:col + c.dim] = -c.friction_matrix()
+            row += c.n_friction
+            col += c.dim
         self.l[self.n_fric:self.n_fric + self.n_normal] = p.normal_l
         self.u[self.n_fric:self.n_fric + self.n_normal] = p.normal_u
         if self.locks:
             self._lock_kd[:] = np.concatenate([np.full(c.dim, -float(c.kd)) for c in self.locks])
+            self._lz[self.lock_v] = self._lock_kd
 
     def _prepare(self, cache: KinematicsCache) -> _Plan:
-        key = ([t.active for t in self.tasks], [c.active for c in self.contacts],
-               [(c.kp, c.kd) for c in self.constraints], [(c.kd, c.f_min, c.f_max) for c in self.contacts])
-        if key == self._key and self._model is cache.model:
+        """The plan of the current activity pattern, parameters refreshed if any changed."""
+        epoch = EPOCH[0]
+        if epoch == self._epoch and self._model is cache.model:
             return self._plan
         if self._model is not cache.model:
             self._plans.clear()
             self._plan = None
             self._model = cache.model
-        active = tuple(key[0]) + tuple(key[1])
+        active = tuple(t.active for t in self.tasks) + tuple(c.active for c in self.contacts)
         p = self._plans.get(active)
         if p is None:
             p = self._plans[active] = self._build_plan(cache, active)
         if p is not self._plan:
             self._use_plan(p)
         self._refresh_parameters(p)
-        self._key = key
+        self._epoch = epoch
         return p
 
     # ------------------------------------------------------------------ solve
@@ -677,7 +682,7 @@ class TaskSpaceQP:
             spring = self.K_l @ y
             spring += self._k0_al[self.nu:]
             res = QPResult(tau, None, None, True, self.solver.status, timings)
-            res._lazy = self._expander(p, y, self._vdot_l.copy(), p.P.copy(), spring)
+            res._lazy = self._expander(p, y, self._z.take(self.lock_v), p.P.copy(), spring)
         else:
             self.failures += 1
             log.warning("QP failed (%s) at solve %d; damped previous torques used (%d failures)",
@@ -747,19 +752,17 @@ class TaskSpaceQP:
             P[kb] = fs.rot[kr].T
             P[kb + 1] = P[kb]
         # ---- G_aug = [G | drift | position term] of every loop and contact row
-        vdot_l = self._vdot_l
         W3 = self._W3
         W3[:nv, 0] = v
         if self.n_s:
-            np.multiply(v[self.lock_v], self._lock_kd, out=vdot_l)       # vdot_l = -kd v_l
-            W3[self.lock_v, 1] = vdot_l
+            np.multiply(self._lz, v, out=self._z)       # vdot_l = -kd v_l at the locked entries, 0 elsewhere
         if p.nb:
             P_ext = p.P_ext
             half = P_ext.size // 2
             np.negative(P_ext[:half], out=P_ext[half:])
             P_ext.take(p.u_src, None, p.u_vals, "clip")
             p.U.reshape(-1)[p.u_dst] = p.u_vals
-            np.matmul(p.U, fs.JA_flat, out=self.G_aug)
+            np.matmul(p.U, fs.JA_frames, out=self.G_aug)
         for c, sl in p.generic_constraints:
             self.G[sl] = c.compute_jacobian(cache)
         for c, sl in p.generic_contacts:
@@ -778,11 +781,8 @@ class TaskSpaceQP:
         # ---- tasks: J_T rows (with their drift), errors, r = Jdot v - a* + J_T vdot_l
         if p.m:
             J_T = p.J_T
-            if p.n_frame_rows:
+            if p.n_frame_rows:  # frame and COM task rows, with their drifts
                 fs.JA_flat.take(p.frame_src, 0, J_T[:p.n_frame_rows], "clip")
-            for sl, axes in p.com:
-                J_T[sl, :nv] = d.Jcom[axes]
-                J_T[sl, nv] = d.acom[0][axes]
             for t, sl in p.generic_tasks:
                 J_T[sl, :nv] = t.compute_jacobian(cache)
                 J_T[sl, nv] = t.compute_drift(cache)
@@ -809,7 +809,7 @@ class TaskSpaceQP:
         np.multiply(self.damping, v, out=k0)
         k0 += d.nle
         if self.n_s:
-            k0 += Mu[self._M_lock_idx] @ vdot_l
+            k0 += Mu.take(self._M_lock_idx) @ self._z.take(self.lock_v)
         if passive_torque is not None:
             k0 -= passive_torque
         np.negative(k0[self.passive_v], out=self.b[:n_o])
@@ -841,7 +841,7 @@ class TaskSpaceQP:
         last assembled state (call right after :meth:`solve`, before the next one)."""
         x = np.zeros(self.n)
         x[self.free_v] = y[:self.nf]
-        x[self.lock_v] = self._vdot_l
+        x[self.lock_v] = self._z[self.lock_v]
         d = self.X[self._z0:self._z0 + self.nu + self.n_s] @ y + self._k0_al
         x[self.i_tau] = d[:self.nu]
         col, sc, yc = self.i_lam.start, self.nu, self.nf

@@ -60,6 +60,7 @@ class ProxQPSolver(QPSolver):
         self.settings = settings or SolverSettings()
         self._qp: proxqp.dense.QP | None = None
         self._dims: tuple | None = None
+        self._guess = _COLD
         self.cold_retries = 0
 
     def proxqp_settings(self) -> dict:
@@ -73,6 +74,7 @@ class ProxQPSolver(QPSolver):
         s.max_iter = self.settings.max_iter
         s.verbose = False
         s.initial_guess = _COLD
+        self._guess = _COLD
 
     def _init(self, dims, H, g, A, b, C, l, u, l_box, u_box) -> None:
         box = dims[3]
@@ -101,7 +103,7 @@ class ProxQPSolver(QPSolver):
         res = qp.results
         info = res.info
         ok = info.status == _SOLVED
-        if not ok and qp.settings.initial_guess != _COLD:
+        if not ok and self._guess != _COLD:
             # a warm start from a far-away previous solution can stall: retry cold
             self.cold_retries += 1
             self._init(dims, H, g, A, b, C, l, u, l_box, u_box)
@@ -116,5 +118,8 @@ class ProxQPSolver(QPSolver):
         if ok and not math.isfinite(x.sum()):
             ok = False
             self.status = "NON_FINITE_SOLUTION"
-        qp.settings.initial_guess = _WARM if ok and self.settings.warm_start else _COLD
+        guess = _WARM if ok and self.settings.warm_start else _COLD
+        if guess != self._guess:
+            qp.settings.initial_guess = guess
+            self._guess = guess
         return x, ok

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .kinematics import KinematicsCache
+from .kinematics import KinematicsCache, Watched
 
 
 _PARAMS = ("kp", "kd", "weight", "v_ref", "a_ref")
@@ -43,6 +43,7 @@ class Task:
     """
 
     dim: int = 0
+    active = Watched()
 
     def __init__(self, name: str, kp: float | np.ndarray, kd: float | np.ndarray,
                  weight: float | np.ndarray = 1.0) -> None:
