@@ -319,3 +319,23 @@ def test_contact_and_constraint_parameters_take_effect(cassie):
     left.mu = 0.05  # a tight pyramid: the tangential forces shrink
     res = ctrl.compute(q0, v)
     check_physics(ctrl, res, v, {"left", "right"})
+
+
+def test_weights_take_effect(cassie):
+    ctrl, q0 = fresh(cassie)
+    v = np.zeros(cassie.model.nv)
+    ctrl.com.set_reference(ctrl.com.target + [0.0, 0.0, -0.05])
+
+    def tau():
+        ctrl.qp.tau_prev[:] = 0.0
+        return ctrl.compute(q0, v).tau.copy()
+
+    a = tau()
+    ctrl.qp.weights.torque = 1.0  # heavily penalised torques
+    b = tau()
+    assert np.linalg.norm(b) < np.linalg.norm(a) - 1.0
+    ctrl.qp.weights = QPWeights()
+    np.testing.assert_allclose(tau(), a, atol=1e-3)
+    with pytest.raises(ValueError, match="vdot"):
+        ctrl.qp.weights.vdot = -1.0
+        tau()

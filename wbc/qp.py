@@ -70,7 +70,7 @@ import numpy as np
 
 from .constraints import HolonomicConstraint, JointLock, LoopClosure
 from .contacts import Contact, FlatContact, LineContact, PointContact
-from .kinematics import EPOCH, FrameSet, KinematicsCache
+from .kinematics import EPOCH, FrameSet, KinematicsCache, Watched
 from .solvers import ProxQPSolver, QPSolver
 from .tasks import Task
 
@@ -81,13 +81,27 @@ _SOLVED = "PROXQP_SOLVED"
 
 @dataclass
 class QPWeights:
-    """Regularisation weights of the QP cost (task weights live in the tasks)."""
+    """Regularisation weights of the QP cost (task weights live in the tasks). Changing one
+    takes effect at the next solve."""
 
     torque: float = 1e-4
     torque_rate: float = 1e-3
     force: float = 1e-6
     vdot: float = 1e-6
     constraint_force: float = 1e-8
+
+    def __setattr__(self, name: str, value) -> None:
+        object.__setattr__(self, name, value)
+        EPOCH[0] += 1
+
+    def check(self) -> None:
+        for f in fields(self):
+            w = getattr(self, f.name)
+            if isinstance(w, bool) or not isinstance(w, (int, float, np.floating, np.integer)) \
+                    or not (np.isfinite(w) and w >= 0):
+                raise ValueError(f"weight {f.name!r} must be a finite number >= 0, got {w!r}")
+        if self.torque + self.torque_rate <= 0:
+            raise ValueError("weights.torque + weights.torque_rate must be > 0")
 
 
 class QPResult:
@@ -176,6 +190,11 @@ def _contact_frame(h0: float, h1: float, h2: float, n0: float, n1: float, n2: fl
 class TaskSpaceQP:
     """Task-space QP for a floating-base Pinocchio model (see the module docstring).
 
+    Scalars read from the pieces (task and contact activity, constraint and contact gains,
+    force bounds, friction, the weights) are re-read when one of them is assigned; task
+    gains, weights and references are arrays the QP reads every tick; torque limits and
+    zero-torque motors change through :meth:`set_torque_limit` and :meth:`set_zero_torque`.
+
     Args:
         nv: model velocity dimension.
         actuated_v: (nu,) v indices of the motors (``S = I[actuated_v]``).
@@ -190,6 +209,8 @@ class TaskSpaceQP:
         ValueError: inconsistent sizes, non-positive limits, repeated or actuated locked
         joints, repeated contact names, negative weights (the message names the input).
     """
+
+    weights = Watched()
 
     def __init__(self, nv: int, actuated_v: Sequence[int], torque_limit: np.ndarray, tasks: Sequence[Task],
                  contacts: Sequence[Contact], constraints: Sequence[HolonomicConstraint],
@@ -221,13 +242,7 @@ class TaskSpaceQP:
             raise ValueError(f"contact names must be distinct, got {names}")
         self.damping = np.zeros(nv) if damping is None else _check_vector(damping, nv, "damping", nonnegative=True)
         self.weights = weights or QPWeights()
-        for f in fields(QPWeights):
-            w = getattr(self.weights, f.name)
-            if isinstance(w, bool) or not isinstance(w, (int, float, np.floating, np.integer)) \
-                    or not (np.isfinite(w) and w >= 0):
-                raise ValueError(f"weight {f.name!r} must be a finite number >= 0, got {w!r}")
-        if self.weights.torque + self.weights.torque_rate <= 0:
-            raise ValueError("weights.torque + weights.torque_rate must be > 0")
+        self.weights.check()
         if not 0.0 <= fallback_decay <= 1.0:
             raise ValueError(f"fallback_decay must be in [0, 1], got {fallback_decay!r}")
         self.solver = solver or ProxQPSolver()
@@ -292,6 +307,7 @@ class TaskSpaceQP:
         self.C = self.X[nr_eq:z0 + nu]
         self.K_a = self.X[z0:z0 + nu]
         self.K_l = self.X[z0 + nu:z0 + nu + n_s]
+        self._K_la = self.X[z0:z0 + nu + n_s]
         self.H = np.zeros((nr, nr))
         self.g = np.zeros(nr)
         self.b = np.zeros(nr_eq)
@@ -330,13 +346,11 @@ class TaskSpaceQP:
         rows, cols = np.meshgrid(np.arange(nv), lock_v, indexing="ij")
         self._M_lock_idx = np.maximum(rows, cols) * nv + np.minimum(rows, cols)
         self._lock_kd = np.zeros(n_s)
-        self._h_diag = np.concatenate([np.full(nf, self.weights.vdot), np.full(n_l, self.weights.constraint_force),
-                                       np.full(n_c, self.weights.force)])
+        self._h_diag = np.zeros(nr)                # regularisation of [vdot_free, lambda, f] (see _weights)
         self._diag = np.arange(nr) * (nr + 1)
-        w_tau = self.weights.torque + self.weights.torque_rate
-        self._tau_gain = -self.weights.torque_rate / w_tau
+        self._tau_gain = 0.0
         # cost rows Z: weights wz and targets ez (Z y + ez, weighted): torque, lock, task rows
-        self._wz = np.concatenate([np.full(nu, w_tau), np.full(n_s, self.weights.constraint_force), np.zeros(m_max)])
+        self._wz = np.zeros(nu + n_s + m_max)
         self._ez = np.zeros(nu + n_s + m_max)
         self._WZ = np.zeros((nu + n_s + m_max, nr))
         # per-tick work buffers
@@ -638,6 +652,19 @@ class TaskSpaceQP:
             self._lock_kd[:] = np.concatenate([np.full(c.dim, -float(c.kd)) for c in self.locks])
             self._lz[self.lock_v] = self._lock_kd
 
+    def _weights(self) -> None:
+        """The regularisation weights, in the reduced problem's terms."""
+        w = self.weights
+        w.check()
+        nf, n_l, nu, n_s = self.nf, self.n_l, self.nu, self.n_s
+        self._h_diag[:nf] = w.vdot
+        self._h_diag[nf:nf + n_l] = w.constraint_force
+        self._h_diag[nf + n_l:] = w.force
+        w_tau = w.torque + w.torque_rate
+        self._tau_gain = -w.torque_rate / w_tau
+        self._wz[:nu] = w_tau
+        self._wz[nu:nu + n_s] = w.constraint_force
+
     def _prepare(self, cache: KinematicsCache) -> _Plan:
         """The plan of the current activity pattern, parameters refreshed if any changed."""
         epoch = EPOCH[0]
@@ -654,6 +681,7 @@ class TaskSpaceQP:
         if p is not self._plan:
             self._use_plan(p)
         self._refresh_parameters(p)
+        self._weights()
         self._epoch = epoch
         return p
 
@@ -674,15 +702,13 @@ class TaskSpaceQP:
         self.solves += 1
         timings = {"assemble": t1 - t0, "frames": t_frames, "solve": t2 - t1}
         if ok:
-            tau = self.K_a @ y
-            tau += self._k0_al[:self.nu]
+            d_la = self._K_la @ y       # [tau; lambda_lock] = d_la(y), the eliminated variables
+            d_la += self._k0_al
+            tau = d_la[:self.nu]
             np.minimum(tau, self._lim, out=tau)
             np.maximum(tau, self._nlim, out=tau)
-            y = y.copy()
-            spring = self.K_l @ y
-            spring += self._k0_al[self.nu:]
             res = QPResult(tau, None, None, True, self.solver.status, timings)
-            res._lazy = self._expander(p, y, self._z.take(self.lock_v), p.P.copy(), spring)
+            res._lazy = self._expander(p, y.copy(), self._z.take(self.lock_v), p.P.copy(), d_la[self.nu:])
         else:
             self.failures += 1
             log.warning("QP failed (%s) at solve %d; damped previous torques used (%d failures)",

@@ -22,14 +22,25 @@ _WARM = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 _COLD = proxqp.InitialGuess.NO_INITIAL_GUESS
 
 
+_BACKENDS = {"automatic": proxqp.dense.DenseBackend.Automatic, "primal-dual": proxqp.dense.DenseBackend.PrimalDualLDLT,
+             "primal": proxqp.dense.DenseBackend.PrimalLDLT}
+
+
 @dataclass
 class SolverSettings:
+    """ProxQP settings. ``dense_backend``: ``"automatic"`` (ProxQP's choice: the primal-dual
+    LDLT for these sizes), ``"primal-dual"`` or ``"primal"`` (factorises only n x n; more
+    iterations, less memory)."""
+
     eps_abs: float = 1e-6
     eps_rel: float = 0.0
     max_iter: int = 200
     warm_start: bool = True
+    dense_backend: str = "automatic"
 
     def __post_init__(self) -> None:
+        if self.dense_backend not in _BACKENDS:
+            raise ValueError(f"dense_backend must be one of {sorted(_BACKENDS)}, got {self.dense_backend!r}")
         if not (self.eps_abs > 0 and self.eps_rel >= 0):
             raise ValueError(f"eps_abs must be > 0 and eps_rel >= 0, got {self.eps_abs}, {self.eps_rel}")
         if not (isinstance(self.max_iter, int) and self.max_iter > 0):
@@ -78,7 +89,8 @@ class ProxQPSolver(QPSolver):
 
     def _init(self, dims, H, g, A, b, C, l, u, l_box, u_box) -> None:
         box = dims[3]
-        self._qp = proxqp.dense.QP(dims[0], dims[1], dims[2], box)
+        self._qp = proxqp.dense.QP(dims[0], dims[1], dims[2], box, proxqp.dense.HessianType.Dense,
+                                   _BACKENDS[self.settings.dense_backend])
         self._configure(self._qp)
         if box:
             self._qp.init(H, g, A, b, C, l, u, l_box, u_box)
