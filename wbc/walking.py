@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 def walking_wbc_config() -> WbcConfig:
     """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
     return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0), contact_kd=100.0,
-                     swing_foot=Gains(100.0, 20.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
+                     swing_foot=Gains(300.0, 35.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
                      posture=Gains(50.0, 10.0, 0.02))
 
 
@@ -66,7 +66,9 @@ class WalkingConfig:
     touchdown_force: float = 20.0
     min_impact_phase: float = 0.5
     learn_on_predicted_state: bool = True
-    step_freeze_phase: float = 1.0  # past this phase the planned step is held (1: re-plan until touchdown)
+    # Past this phase the planned step is held: a target still moving at touchdown is chased
+    # with a lag, and the foot lands wider than planned (1: re-plan until touchdown).
+    step_freeze_phase: float = 0.6
     late_touchdown_phase: float = 1.0
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
