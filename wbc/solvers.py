@@ -127,7 +127,7 @@ class ProxQPSolver(QPSolver):
         self.status = "PROXQP_SOLVED" if ok else str(info.status).split(".")[-1]
         self.iterations = info.iter
         x = res.x
-        if ok and not math.isfinite(x.sum()):
+        if ok and not math.isfinite(x.dot(x)):  # NaN and inf propagate (so would |x| > 1e154: garbage anyway)
             ok = False
             self.status = "NON_FINITE_SOLUTION"
         guess = _WARM if ok and self.settings.warm_start else _COLD
