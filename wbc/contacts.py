@@ -7,6 +7,10 @@ A contact contributes ``dim`` force variables ``f`` (forces along world directio
 
 and the inequalities ``F f <= 0`` (friction pyramid) and ``f_n >= f_min``. While inactive
 (swing), its forces are zero. The floor normal may be tilted (slopes).
+
+:meth:`Contact.update` computes ``J``, ``drift`` and the directions object by object; the
+QP builds the rows of point, line and flat contacts itself from its stacked frame terms
+(same directions, see :mod:`wbc.qp`) and calls ``update`` only for other contact types.
 """
 
 from __future__ import annotations

@@ -44,18 +44,31 @@ torques are never NaN.
   Both leave the variables with their rows; their cost terms become quadratic forms in
   ``y`` and the torque limits (and zero-torque motors, ``l = u``) become general
   inequality rows ``-tau_max <= d_a(y) <= tau_max``.
-* The remaining variables are ``y = [vdot_free (nv - n_l), lambda_other, f]`` with the
-  unactuated, unlocked dynamics rows, the loop rows and the contact rows as equalities;
-  inequalities are the torque rows, the friction pyramids and the normal-force bounds (no
-  box constraints: every other variable is unbounded). For Cassie (nv = 30, 10 motors,
-  4 locked springs, 10 loop rows, two 5-row line feet): 46 variables, 36 equalities and
-  26 inequalities instead of 64, 54 and 12 plus 64 boxes.
+* The remaining variables are ``y = [vdot_free (nv - n_l), -lambda_other, -f]`` (forces
+  negated, so that ``G^T`` enters the dynamics rows with the same sign as ``G`` in the
+  constraint rows) with the unactuated, unlocked dynamics rows, the loop rows and the
+  contact rows as equalities; inequalities are the friction pyramids, the normal-force
+  bounds and the torque rows (no box constraints: every other variable is unbounded). For
+  Cassie (nv = 30, 10 motors, 4 locked springs, 10 loop rows, two 5-row line feet): 46
+  variables, 36 equalities and 26 inequalities instead of 64, 54 and 12 plus 64 boxes.
+  ProxQP's factorisation shrinks accordingly (measured: 87 us per warm-started solve
+  instead of 167 us on the same ticks).
 
 :meth:`TaskSpaceQP.reference_problem` builds the QP above literally (the full layout),
-for tests and benchmarks; :meth:`TaskSpaceQP.problem` returns what ProxQP was given.
-The assembly itself works on stacked arrays: one pass over the frames every task,
-loop and contact needs (:class:`~wbc.kinematics.FrameSet`), one product for all task
-rows, scatter indices computed once per contact pattern.
+for tests and benchmarks; :meth:`TaskSpaceQP.problem` returns what ProxQP was given and
+:meth:`TaskSpaceQP.expand` maps its solution back.
+
+**Assembly.** Everything is preallocated, and index maps are built once per activity
+pattern (which tasks and contacts are on, :class:`_Plan`). Per tick: one pass over the
+frames every task, loop and contact needs (:class:`~wbc.kinematics.FrameSet`: LWA
+Jacobians, drifts and positions stacked in one array, the COM appended); every loop and
+contact row, with its drift and position term, from one product ``U @ JA`` (``U`` holds
+the tick's directions: the loop bases in the a frames' axes and the contact frames); the
+task rows gathered from the same array in one ``take``; one scatter of
+``[M | G | J_T]`` into the structurally nonzero entries of the problem matrices; and
+``H = Z^T W Z`` for all quadratic terms at once (``Z`` = torque, lock-force and task rows).
+Scalar parameters of the pieces are re-read only when one changes (see
+:data:`wbc.kinematics.EPOCH`).
 """
 
 from __future__ import annotations
