@@ -50,7 +50,7 @@ def test_cassie_stands_20s_pybullet(tmp_path):
 
 
 # Sideways the feet are 0.26 m apart; forward the line feet are 0.18 m long, which caps the
-# push a standing Cassie can resist (static limit m g 0.09 / 0.83 = 35 N; measured 25 N for
+# push a standing Cassie can resist (static limit m g 0.09 / 0.83 = 35 N; measured 32.5 N for
 # 0.5 s, see benchmarks/bench_push.py). 40 N forward needs a step, not a stance controller.
 @pytest.mark.parametrize("direction,force", [("y", 40.0), ("-y", 40.0), ("x", 25.0)])
 def test_cassie_survives_push_mujoco(tmp_path, direction, force):
