@@ -69,7 +69,6 @@ class WalkingConfig:
     # Past this phase the planned step is held: a target still moving at touchdown is chased
     # with a lag, and the foot lands wider than planned (1: re-plan until touchdown).
     step_freeze_phase: float = 0.6
-    late_touchdown_phase: float = 1.0
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
     settle_time: float = 0.5
@@ -134,7 +133,6 @@ class WalkingController:
         self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase),
                                         cfg.first_stance)
         self.sole = {f: self.cache.frame_id(f"{f}-sole") for f in ("left", "right")}
-        self.contact_points = robot.feet
         self.ankle_motor = {f: self._ankle_motor(f) for f in ("left", "right")}
         self._foot_rot0 = {}
         self.cache.update(robot.q_stand, np.zeros(robot.model.nv))
