@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 import backends
 import robots
-from common import TimeSeries, WallClock, finish, parser, run_dir
+from common import TimeSeries, WallClock, contact_arrows, finish, parser, run_dir
 from wbc import WholeBodyController
 
 FALL_HEIGHT_FRACTION = 0.7  # pelvis below 70 % of its standing height: fallen
@@ -39,13 +39,6 @@ def tilt_deg(q: np.ndarray) -> float:
     """Angle between the base z axis and the world vertical, degrees (q: Pinocchio (nq,))."""
     x, y = q[3], q[4]  # R[2, 2] = 1 - 2 (x^2 + y^2) for the unit quaternion (x, y, z, w)
     return float(np.degrees(np.arccos(np.clip(1 - 2 * (x * x + y * y), -1.0, 1.0))))
-
-
-def contact_arrows(sim, ctrl) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Contact point name -> (world position (3,), world force (3,)) of the touching points."""
-    cache = ctrl.cache
-    return {name: (cache.placement(cache.frame_id(name)).translation.copy(), c.force)
-            for name, c in sim.contacts().items() if c.active}
 
 
 def plot(series: dict[str, np.ndarray], path: str) -> None:
@@ -127,7 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
                    height_error=state.q[2] - (z0 + dz), tilt_deg=tilt, tau=res.tau, solved=res.solved,
                    push=push(state.t))
         if viewer is not None:
-            viewer.update(state.t, state.q, com=ctrl.cache.com, contact_forces=contact_arrows(sim, ctrl),
+            viewer.update(state.t, state.q, com=ctrl.cache.com, contact_forces=contact_arrows(ctrl.cache, sim.contacts()),
                           external_force=(state.q[:3], push(state.t)))
         if state.q[2] < FALL_HEIGHT_FRACTION * z0 or tilt > FALL_TILT_DEG:
             fell = True

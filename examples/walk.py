@@ -21,7 +21,7 @@ from tqdm import tqdm
 import backends
 import planners
 import robots
-from common import TimeSeries, WallClock, finish, parser, run_dir
+from common import TimeSeries, WallClock, contact_arrows, finish, parser, run_dir
 from wbc.walking import WalkingConfig, WalkingController
 
 FALL_HEIGHT = 0.55  # m: pelvis below this has fallen
@@ -134,12 +134,6 @@ def predicted_world_state(walker: WalkingController) -> np.ndarray:
     return np.array([sole[0] + p[0], sole[1] + p[1], sole[2] + walker.config.z0, v[0], v[1], 0.0])
 
 
-def contact_arrows(walker: WalkingController, contacts) -> dict:
-    """Touching contact point -> (world position, world force) for the viewer."""
-    cache = walker.cache
-    return {n: (cache.placement(cache.frame_id(n)).translation.copy(), c.force) for n, c in contacts.items() if c.active}
-
-
 def model_vector(model: planners.S2SModel) -> np.ndarray:
     return np.concatenate([model.A.ravel(), model.B, model.C])
 
@@ -220,7 +214,7 @@ def main(argv: list[str] | None = None) -> dict:
         if viewer is not None:
             viewer.update(state.t, true.q, com=walker.cache.com, footholds=[s.foothold for s in walker.steps[-8:]],
                           target_foothold=walker.swing_target, swing_ref=walker.swing_ref,
-                          predicted_state=predicted, contact_forces=contact_arrows(walker, contacts),
+                          predicted_state=predicted, contact_forces=contact_arrows(walker.cache, contacts),
                           external_force=(true.q[:3], sim.applied_external_force))
         tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
         if true.q[2] < FALL_HEIGHT or tilt > FALL_TILT_DEG:
