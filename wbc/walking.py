@@ -143,6 +143,7 @@ class WalkingController:
         self.u_cmd = np.zeros(2)
         self.x_pre = np.zeros((2, 2))  # predicted pre-impact states (sagittal, lateral)
         self.x_now = np.zeros((2, 2))
+        self.x_plan = np.zeros((2, 2))  # predicted pre-impact states the current step was planned on
         self.swing_target = np.zeros(3)
         self.swing_ref = np.zeros(3)
         self.heading = 0.0
@@ -263,17 +264,15 @@ class WalkingController:
         swing = self.clock.stance.other.value
         impact = swing_contact_force.get(swing, 0.0) > cfg.touchdown_force
         x_sag, x_lat = self.s2s_state()
-        t_in_step = t - self.clock.step_start
         ended = self.clock.update(t, impact)
         if ended is not None:
             old = self.cache.placement(self.sole[ended.value]).translation.copy()
             new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
             u_act = (rot_z(self.heading).T @ (new - old))[:2]
-            # The S2S state is the one the step was planned on: the state at the nominal end
-            # of the step (t_ssp), predicted from the touchdown state when the foot lands early.
+            # Learn on the S2S state the step was planned on (the predicted end-of-step state
+            # of the last re-plan), so that the learned map is the one the controller inverts.
             if cfg.learn_on_predicted_state:
-                x_sag = self.hlip.predict_pre_impact(x_sag, t_in_step)
-                x_lat = self.hlip.predict_pre_impact(x_lat, t_in_step)
+                x_sag, x_lat = self.x_plan
             self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended)
             self.steps.append(StepRecord(t, ended.value, x_sag, x_lat, self.u_cmd.copy(), u_act, new))
             self._set_stance(self.clock.stance)
@@ -289,6 +288,7 @@ class WalkingController:
         self.x_pre[1] = self.hlip.predict_pre_impact(x_lat, t_step)
         if tau < cfg.step_freeze_phase or not self._step_planned:
             self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance, v_des)
+            self.x_plan[:] = self.x_pre
             self._step_planned = True
         # --- output references
         ps = self.cache.placement(self.sole[stance.value]).translation
