@@ -1,6 +1,6 @@
 """Walk at a commanded velocity with S2S foot placement (H-LIP or adaptive) on the TSC-QP.
 
-    python examples/walk.py                                   # E1: 0 -> 0.5 -> 1.0 m/s forward, 0.3 m/s sideways (adaptive-output)
+    python examples/walk.py                                   # E1: 0 -> 0.5 -> 1.0 m/s forward, 0.3 m/s sideways
     python examples/walk.py --controller hlip --backend pybullet
     python examples/walk.py --preset lateral                  # T = 0.4 s, z0 = 0.65 m, lateral plateaus
     python examples/walk.py --payload 10 --profile 0:0:10,1.0:0:20    # E2: unknown 10 kg box
@@ -140,8 +140,8 @@ def model_vector(model: planners.S2SModel) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> dict:
     p = parser("walk", __doc__.splitlines()[0], default_duration=0.0)
-    p.add_argument("--controller", default="adaptive-output", choices=planners.CONTROLLER_NAMES,
-                   help="stepping controller (default %(default)s: the one that walks the whole E1 profile on both engines)")
+    p.add_argument("--controller", default="adaptive-state", choices=planners.CONTROLLER_NAMES,
+                   help="stepping controller (default %(default)s)")
     p.add_argument("--preset", default="sagittal", choices=sorted(PRESETS), help="gait and profile of E1")
     p.add_argument("--profile", default=None, help="velocity plateaus vx:vy:seconds,... (default: the preset's)")
     p.add_argument("--T", dest="t_ssp", type=float, default=None, help="step (single support) time, s")
