@@ -37,8 +37,7 @@ def test_short_walk_tracks_velocity_mujoco(tmp_path):
 
 @pytest.mark.slow
 def test_short_walk_pybullet(tmp_path):
-    # adaptive-output: adaptive-state falls after about 15 steps on PyBullet (README, E1 table)
-    summary = run(tmp_path, "--backend", "pybullet", "--controller", "adaptive-output", "--profile", "0.5:0:8")
+    summary = run(tmp_path, "--backend", "pybullet", "--controller", "adaptive-state", "--profile", "0.5:0:8")
     assert not summary["fell"]
     err = plateau_error(summary)
     assert err[0] < 0.1 and err[1] < 0.1, summary["plateaus"]
