@@ -147,6 +147,7 @@ class WalkingController:
         self.swing_target = np.zeros(3)
         self.swing_ref = np.zeros(3)
         self.heading = 0.0
+        self.rz = np.eye(3)  # heading rotation, fixed at the launch
         self._started = False
         self._t_start: float | None = None
         self._t_settle: float | None = None
@@ -157,7 +158,7 @@ class WalkingController:
         return 0.0 if self.config.controller == "adaptive-output" else np.asarray(self.config.dead_zone, float)
 
     # ------------------------------------------------------------------ launch
-    def _begin_launch(self, t: float, base_rot: np.ndarray) -> None:
+    def _begin_launch(self, t: float) -> None:
         """Plan the double-support launch: a slow COM shift towards the first stance foot.
 
         From rest with the COM midway between the feet, the first single support would
@@ -167,8 +168,9 @@ class WalkingController:
         """
         cfg = self.config
         self._t_start = t
+        base_rot = self.cache.placement(self.cache.frame_id(self.robot.base_frame)).rotation
         self.heading = yaw_of(base_rot)
-        rz = rot_z(self.heading)
+        self.rz = rz = rot_z(self.heading)  # the gait keeps this heading
         stance = Stance.parse(cfg.first_stance)
         ps = rz.T @ self.cache.placement(self.sole[stance.value]).translation
         ground = float(min(self.cache.placement(self.sole[f]).translation[2] for f in ("left", "right")))
@@ -185,7 +187,7 @@ class WalkingController:
         s = min((t - self._t_start) / T, 1.0)
         h, dh, ddh = s * s * (3 - 2 * s), 6 * s * (1 - s) / T, (6 - 12 * s) / T**2
         delta = self._launch_to - self._launch_from
-        rz = rot_z(self.heading)
+        rz = self.rz
         self.wbc.com.set_reference(rz @ (self._launch_from + h * delta), rz @ (dh * delta), rz @ (ddh * delta))
         self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
         return self.wbc.qp.solve(self.cache)
@@ -216,7 +218,7 @@ class WalkingController:
         stance = self.clock.stance
         ps = self.cache.placement(self.sole[stance.value]).translation
         pw = self.cache.placement(self.sole[stance.other.value]).translation
-        rz = rot_z(self.heading)
+        rz = self.rz
         self.swing_start = (rz.T @ (pw - ps))[:2]
         self.com_z_start = float(self.cache.com[2] - ps[2])
 
@@ -224,7 +226,7 @@ class WalkingController:
     def s2s_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(sagittal (2,), lateral (2,)) S2S states ``[p, v]`` relative to the stance sole."""
         ps = self.cache.placement(self.sole[self.clock.stance.value]).translation
-        rz = rot_z(self.heading)
+        rz = self.rz
         p = rz.T @ (self.cache.com - ps)
         v = rz.T @ self.cache.com_velocity
         return np.array([p[0], v[0]]), np.array([p[1], v[1]])
@@ -243,7 +245,6 @@ class WalkingController:
         t0 = time.perf_counter()
         self.cache.update(q, v)
         self._t_pin = time.perf_counter() - t0
-        base_rot = self.cache.placement(self.cache.frame_id(self.robot.base_frame)).rotation
         if self._t_settle is None:  # quiet stance first: the springs load up and settle
             self._t_settle = t
             self.wbc.reset_references(q)
@@ -251,7 +252,7 @@ class WalkingController:
         if t - self._t_settle < cfg.settle_time:
             return self.wbc.qp.solve(self.cache)
         if self._t_start is None:
-            self._begin_launch(t, base_rot)
+            self._begin_launch(t)
         if t - self._t_start < cfg.launch_time:
             return self._launch(t)
         if not self._started:
@@ -268,7 +269,7 @@ class WalkingController:
         if ended is not None:
             old = self.cache.placement(self.sole[ended.value]).translation.copy()
             new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
-            u_act = (rot_z(self.heading).T @ (new - old))[:2]
+            u_act = (self.rz.T @ (new - old))[:2]
             # Learn on the S2S state the step was planned on (the predicted end-of-step state
             # of the last re-plan), so that the learned map is the one the controller inverts.
             if cfg.learn_on_predicted_state:
@@ -292,7 +293,7 @@ class WalkingController:
             self._step_planned = True
         # --- output references
         ps = self.cache.placement(self.sole[stance.value]).translation
-        rz = rot_z(self.heading)
+        rz = self.rz
         hor = self.trajectories.swing_horizontal(tau, self.swing_start, self.u_cmd, cfg.t_ssp)
         ver = self.trajectories.swing_vertical(tau, cfg.t_ssp)
         pos = ps + rz @ np.array([hor.pos[0], hor.pos[1], ver.pos])
