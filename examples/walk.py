@@ -147,8 +147,11 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--T", dest="t_ssp", type=float, default=None, help="step (single support) time, s")
     p.add_argument("--z0", type=float, default=None, help="COM height, m")
     p.add_argument("--gamma", type=float, default=0.2, help="adaptation gain (Gamma = gamma I)")
-    p.add_argument("--dead-zone", type=float, nargs=2, default=(0.01, 0.05), metavar=("P", "V"),
+    p.add_argument("--dead-zone", type=float, nargs=2, default=(0.0, 0.0), metavar=("P", "V"),
                    help="state-tracking dead zone on the prediction error (m, m/s)")
+    p.add_argument("--z-neg", type=float, default=-0.01, help="end height of the swing foot Bezier, m (< 0: strike)")
+    p.add_argument("--impact-time", default="measured", choices=("measured", "nominal"),
+                   help="horizon of the pre-impact prediction: measured step durations or T (default %(default)s)")
     p.add_argument("--accel", type=float, default=0.5, help="rate limit of the velocity command, m/s^2")
     p.add_argument("--payload", type=float, default=0.0, help="unknown box on the pelvis, kg")
     p.add_argument("--leg-scale", type=float, default=1.0, help="unknown leg mass/inertia factor")
@@ -162,7 +165,8 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         plateaus = parse_profile(args.profile or preset["profile"])
         cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma,
-                            dead_zone=tuple(args.dead_zone))
+                            dead_zone=tuple(args.dead_zone), z_neg=args.z_neg,
+                            impact_time=args.impact_time)
     except ValueError as err:
         p.error(str(err))
     if args.accel <= 0:
@@ -228,7 +232,8 @@ def main(argv: list[str] | None = None) -> dict:
         "robot": args.robot, "backend": args.backend, "controller": args.controller, "fell": fell,
         "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall,
         "ticks": len(series.columns["t"]), "qp_failures": int(walker.wbc.qp.failures),
-        "t_ssp": t_ssp, "z0": z0, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
+        "t_ssp": t_ssp, "z0": z0, "impact_time": args.impact_time,
+        "mean_step_duration_s": float(np.mean(np.diff([s.t for s in walker.steps]))) if len(walker.steps) > 1 else None, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
         "slope_rad": args.slope, "drag": args.drag, "velocity_bias": args.velocity_bias,
         "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,

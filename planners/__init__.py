@@ -13,7 +13,7 @@ from .estimators import (
     RLSEstimator,
     make_estimator,
 )
-from .gait import GaitClock, GaitTiming, StepTrajectories, StepTrajectoryConfig
+from .gait import GaitClock, GaitTiming, ImpactTimeEstimator, StepTrajectories, StepTrajectoryConfig
 from .hlip import GRAVITY, HLIPModel
 from .s2s import (
     P1Orbit,
@@ -50,7 +50,7 @@ __all__ = [
     "Bezier", "TrajectoryPoint",
     "ESTIMATOR_METHODS", "EstimatorConfig", "ParameterEstimator", "ProjectionEstimator", "RLSEstimator",
     "make_estimator",
-    "GaitClock", "GaitTiming", "StepTrajectories", "StepTrajectoryConfig",
+    "GaitClock", "GaitTiming", "ImpactTimeEstimator", "StepTrajectories", "StepTrajectoryConfig",
     "GRAVITY", "HLIPModel",
     "P1Orbit", "P2Orbit", "S2SModel", "condition_number", "controllability_matrix",
     "deadbeat_gain", "is_controllable", "lqr_gain", "p1_orbit_state", "p1_output_feedforward",

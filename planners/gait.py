@@ -103,6 +103,44 @@ class GaitClock:
         return ended
 
 
+class ImpactTimeEstimator:
+    """Expected single-support duration, learned from the measured touchdown times.
+
+    The S2S prediction ``x^- = exp(A_S (T - t)) x(t)`` assumes the impact at ``T``; a swing
+    foot that strikes the ground earlier (the swing Bezier crosses the ground before its end
+    at ``z_neg < 0``; a stance foot sunk into a soft contact) ends every step early, and with
+    ``lam T`` large (T = 0.4 s, z0 = 0.65 m: ``e^{lam T} = 4.7``) the steps planned for the
+    wrong instant drive the lateral P2 orbit unstable. The estimate is an exponential moving
+    average of the measured durations, clipped to ``[t_min, t_max]``.
+
+    Args:
+        nominal: initial estimate and upper clip ``t_max`` (s), > 0.
+        rate: weight of the newest duration, in (0, 1].
+        t_min: lower clip (s), in (0, nominal].
+    """
+
+    def __init__(self, nominal: float, rate: float = 0.2, t_min: float | None = None) -> None:
+        self.nominal = check.positive(nominal, "nominal")
+        self.rate = check.finite(rate, "rate")
+        if not 0.0 < self.rate <= 1.0:
+            raise ValueError(f"rate must be in (0, 1], got {rate!r}")
+        self.t_min = 0.5 * self.nominal if t_min is None else check.positive(t_min, "t_min")
+        if self.t_min > self.nominal:
+            raise ValueError(f"t_min {t_min!r} exceeds the nominal duration {nominal!r}")
+        self.reset()
+
+    def reset(self) -> None:
+        self.value = self.nominal
+        self.n = 0
+
+    def update(self, duration: float) -> float:
+        """Add one measured single-support duration (s); returns the new estimate."""
+        d = min(max(check.finite(duration, "duration"), self.t_min), self.nominal)
+        self.value += self.rate * (d - self.value)
+        self.n += 1
+        return self.value
+
+
 @dataclass(frozen=True)
 class StepTrajectoryConfig:
     """Bezier shapes of the step trajectories.

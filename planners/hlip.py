@@ -77,14 +77,16 @@ class HLIPModel:
         c, s = math.cosh(lam * dt), math.sinh(lam * dt)
         return np.array([[c, s / lam], [lam * s, c]])
 
-    def predict_pre_impact(self, x: np.ndarray, t: float) -> np.ndarray:
+    def predict_pre_impact(self, x: np.ndarray, t: float, t_impact: float | None = None) -> np.ndarray:
         """Pre-impact state predicted from the state ``x (2,)`` at time ``t`` into the SSP.
 
-        ``x^- = exp(A_S (t_ssp - t)) x(t)``; for ``t >= t_ssp`` (late impact) returns ``x``.
+        ``x^- = exp(A_S (t_impact - t)) x(t)`` with ``t_impact`` the expected impact time
+        (default ``t_ssp``); for ``t >= t_impact`` (late impact) returns ``x``.
         """
         x = check.array(x, (2,), "x")
         t = check.finite(t, "t")
-        return self.ssp_transition(max(self.t_ssp - t, 0.0)) @ x
+        t_impact = self.t_ssp if t_impact is None else check.positive(t_impact, "t_impact")
+        return self.ssp_transition(max(t_impact - t, 0.0)) @ x
 
     # --- closed forms -------------------------------------------------------------------
     @property

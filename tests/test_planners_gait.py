@@ -113,3 +113,26 @@ def test_gait_clock_double_support():
     assert clock.update(0.35) is None and clock.stance is Stance.LEFT
     assert clock.update(0.4) is None and clock.stance is Stance.RIGHT and not clock.in_double_support
     assert clock.phase(0.55) == pytest.approx(0.5)
+
+
+def test_impact_time_estimator_averages_and_clips():
+    from planners import ImpactTimeEstimator
+
+    est = ImpactTimeEstimator(0.4, rate=0.5, t_min=0.2)
+    assert est.value == 0.4
+    est.update(0.3)
+    assert est.value == pytest.approx(0.35)
+    for _ in range(40):
+        est.update(0.36)
+    assert est.value == pytest.approx(0.36) and est.n == 41
+    est.update(0.05)  # a scuff is clipped to t_min, a late step to the nominal duration
+    assert est.value == pytest.approx(0.5 * (0.36 + 0.2))
+    est.reset()
+    est.update(1.0)
+    assert est.value == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="rate"):
+        ImpactTimeEstimator(0.4, rate=0.0)
+    with pytest.raises(ValueError, match="t_min"):
+        ImpactTimeEstimator(0.4, t_min=0.5)
+    with pytest.raises(ValueError, match="nominal"):
+        ImpactTimeEstimator(-0.4)

@@ -175,3 +175,13 @@ def test_orbital_slopes():
     a = hlip.lam * hlip.t_ssp / 2
     assert hlip.sigma1 == pytest.approx(hlip.lam / math.tanh(a))
     assert hlip.sigma2 == pytest.approx(hlip.lam * math.tanh(a))
+
+
+def test_predict_pre_impact_at_an_expected_impact_time():
+    hlip = HLIPModel(0.65, 0.4)
+    x = np.array([-0.05, 0.3])
+    np.testing.assert_allclose(hlip.predict_pre_impact(x, 0.1, t_impact=0.35), hlip.ssp_transition(0.25) @ x)
+    np.testing.assert_allclose(hlip.predict_pre_impact(x, 0.1, t_impact=0.4), hlip.predict_pre_impact(x, 0.1))
+    np.testing.assert_allclose(hlip.predict_pre_impact(x, 0.36, t_impact=0.35), x)  # past it: now
+    with pytest.raises(ValueError, match="t_impact"):
+        hlip.predict_pre_impact(x, 0.1, t_impact=-0.3)

@@ -445,3 +445,33 @@ def test_stepping_3d_pair(name):
     else:
         assert vx == pytest.approx(0.5, abs=1e-3) and vy == pytest.approx(0.1, abs=1e-3)
     assert stepper.sagittal.config.orbit == "P1" and stepper.lateral.config.orbit == "P2"
+
+
+def _lateral_in_place_with_early_impacts(t_impact, t_actual=0.35, steps=60, freeze=0.6):
+    """Continuous LIP, lateral E1 gait (T = 0.4 s, z0 = 0.65 m), stepping in place, every
+    impact at ``t_actual``; the step is planned each 1 ms on the pre-impact state predicted
+    for ``t_impact`` and held after ``freeze`` of the step (as the walking controller does)."""
+    ctrl = make_stepping_controller("hlip", SteppingConfig(LAT, orbit="P2", gain="lqr"))
+    x, stance, dt, steps_taken = np.array([-0.06, 0.0]), Stance.LEFT, 1e-3, []
+    flow = LAT.ssp_transition(dt)
+    for _ in range(steps):
+        t, u = 0.0, None
+        while t < t_actual - 1e-9:
+            if u is None or t < freeze * t_impact:
+                u = ctrl.step_size(LAT.predict_pre_impact(x, t, t_impact), stance, 0.0)
+            x, t = flow @ x, t + dt
+        steps_taken.append(u)
+        x, stance = x - [u, 0.0], stance.other
+    return np.abs(steps_taken[-20:])
+
+
+def test_early_impacts_need_the_measured_impact_time():
+    """Why the walking controller predicts to the measured impact time: impacts 0.05 s early
+    (the swing Bezier crosses the ground before its end) drive nominal-horizon H-LIP steps
+    to the lateral limit; predicting to the actual impact keeps them near the 0.3 m width."""
+    nominal = _lateral_in_place_with_early_impacts(t_impact=0.4)
+    measured = _lateral_in_place_with_early_impacts(t_impact=0.35)
+    log.info("lateral steps, nominal horizon: %.3f..%.3f; measured: %.3f..%.3f",
+             nominal.min(), nominal.max(), measured.min(), measured.max())
+    assert nominal.max() > 0.55  # saturating at 0.6
+    assert measured.max() - measured.min() < 1e-3 and abs(measured.mean() - 0.3) < 0.05

@@ -58,11 +58,15 @@ class WalkingConfig:
     z_max: float = 0.2
     z_neg: float = -0.01
     gamma: float = 0.2
-    # Dead zone on the S2S prediction error of state tracking (p in m, v in m/s): without it
-    # the step-to-step noise of the simulated robot (impacts) makes its estimate drift away.
-    # Output tracking converges without one (and a dead zone would leave a velocity bias).
-    dead_zone: tuple[float, float] = (0.01, 0.05)
+    # Optional dead zone on the S2S prediction error of state tracking (p in m, v in m/s).
+    # Zero by default, as in the paper: with the impact time measured, the estimate stays put
+    # without one; a dead zone leaves a velocity bias of about its size (0.05 m/s -> -0.08 m/s
+    # at 1 m/s in MuJoCo). Output tracking never uses one.
+    dead_zone: tuple[float, float] = (0.0, 0.0)
     estimator: planners.EstimatorConfig | None = None  # overrides gamma and dead_zone (e.g. RLS)
+    # Horizon of the pre-impact prediction: "nominal" (T, as in the paper) or "measured"
+    # (the average single-support duration of the last steps; see ImpactTimeEstimator).
+    impact_time: str = "measured"
     touchdown_force: float = 20.0
     min_impact_phase: float = 0.5
     learn_on_predicted_state: bool = True
@@ -83,6 +87,8 @@ class WalkingConfig:
         for name in ("launch_time", "settle_time"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.impact_time not in ("nominal", "measured"):
+            raise ValueError(f"impact_time must be 'nominal' or 'measured', got {self.impact_time!r}")
         if self.controller not in planners.CONTROLLER_NAMES:
             raise ValueError(f"unknown stepping controller {self.controller!r}; "
                              f"choose one of {list(planners.CONTROLLER_NAMES)}")
@@ -132,6 +138,7 @@ class WalkingController:
         self.trajectories = planners.StepTrajectories(planners.StepTrajectoryConfig(z_max=cfg.z_max, z_neg=cfg.z_neg))
         self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase),
                                         cfg.first_stance)
+        self.impact_timer = planners.ImpactTimeEstimator(cfg.t_ssp, t_min=cfg.min_impact_phase * cfg.t_ssp)
         self.sole = {f: self.cache.frame_id(f"{f}-sole") for f in ("left", "right")}
         self.ankle_motor = {f: self._ankle_motor(f) for f in ("left", "right")}
         self._foot_rot0 = {}
@@ -265,8 +272,11 @@ class WalkingController:
         swing = self.clock.stance.other.value
         impact = swing_contact_force.get(swing, 0.0) > cfg.touchdown_force
         x_sag, x_lat = self.s2s_state()
+        t_step = t - self.clock.step_start
         ended = self.clock.update(t, impact)
         if ended is not None:
+            if cfg.impact_time == "measured":
+                self.impact_timer.update(t_step)
             old = self.cache.placement(self.sole[ended.value]).translation.copy()
             new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
             u_act = (self.rz.T @ (new - old))[:2]
@@ -275,7 +285,7 @@ class WalkingController:
             if cfg.learn_on_predicted_state:
                 x_sag, x_lat = self.x_plan
             self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended)
-            self.steps.append(StepRecord(t, ended.value, x_sag, x_lat, self.u_cmd.copy(), u_act, new))
+            self.steps.append(StepRecord(t, ended.value, x_sag.copy(), x_lat.copy(), self.u_cmd.copy(), u_act, new))
             self._set_stance(self.clock.stance)
             self._start_step(t)
             self._step_planned = False
@@ -285,16 +295,22 @@ class WalkingController:
         tau = min(t_step / cfg.t_ssp, 1.0)
         # --- S2S: predicted pre-impact state and step
         self.x_now[:] = (x_sag, x_lat)
-        self.x_pre[0] = self.hlip.predict_pre_impact(x_sag, t_step)
-        self.x_pre[1] = self.hlip.predict_pre_impact(x_lat, t_step)
+        t_impact = self.impact_timer.value
+        self.x_pre[0] = self.hlip.predict_pre_impact(x_sag, t_step, t_impact)
+        self.x_pre[1] = self.hlip.predict_pre_impact(x_lat, t_step, t_impact)
         if tau < cfg.step_freeze_phase or not self._step_planned:
-            self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance, v_des)
+            # Desired steps u* = v T of the S2S orbit, with the step period that is walked: the
+            # velocity from foot placement is the step length over the measured duration.
+            scale = t_impact / cfg.t_ssp
+            self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance,
+                                                    (v_des[0] * scale, v_des[1] * scale))
             self.x_plan[:] = self.x_pre
             self._step_planned = True
         # --- output references
         ps = self.cache.placement(self.sole[stance.value]).translation
         rz = self.rz
-        hor = self.trajectories.swing_horizontal(tau, self.swing_start, self.u_cmd, cfg.t_ssp)
+        # the horizontal swing is timed to reach the target at the expected impact
+        hor = self.trajectories.swing_horizontal(min(t_step / t_impact, 1.0), self.swing_start, self.u_cmd, t_impact)
         ver = self.trajectories.swing_vertical(tau, cfg.t_ssp)
         pos = ps + rz @ np.array([hor.pos[0], hor.pos[1], ver.pos])
         vel = rz @ np.array([hor.vel[0], hor.vel[1], ver.vel])
