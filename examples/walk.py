@@ -94,7 +94,7 @@ def plateau_velocities(steps, profile: VelocityProfile) -> list[dict]:
 def plot(series: dict[str, np.ndarray], path: str) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(4, 1, figsize=(10, 12), sharex=True)
+    fig, ax = plt.subplots(5, 1, figsize=(10, 14), sharex=True)
     t = series["t"]
     ax[0].plot(t, series["v_cmd"][:, 0], "k--", label="commanded vx")
     ax[0].plot(t, series["v_cmd"][:, 1], "k:", label="commanded vy")
@@ -107,15 +107,17 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
         ax[1].plot(st, series["step_u_actual"][:, 0], "x", label="actual step x")
         ax[1].plot(st, series["step_u_cmd"][:, 1], ".", label="commanded step y")
         ax[1].plot(st, series["step_u_actual"][:, 1], "x", label="actual step y")
-        theta = series["step_theta_sagittal"]
-        for k, name in enumerate(["A11", "A12", "A21", "A22", "B1", "B2", "C1", "C2"]):
-            ax[2].plot(st, theta[:, k], label=name)
+        names = ["A11", "A12", "A21", "A22", "B1", "B2", "C1", "C2"]
+        for row, key in ((2, "step_theta_sagittal"), (3, "step_theta_lateral")):
+            for k, name in enumerate(names):  # lateral: the model of the stance that ended
+                ax[row].plot(st, series[key][:, k], label=name)
     ax[0].set_ylabel("velocity (m/s)")
     ax[1].set_ylabel("step size (m)")
     ax[2].set_ylabel("sagittal S2S model")
-    ax[3].plot(t, series["com"][:, 2], label="COM height")
-    ax[3].set_ylabel("m")
-    ax[3].set_xlabel("time (s)")
+    ax[3].set_ylabel("lateral S2S model (per stance)")
+    ax[4].plot(t, series["com"][:, 2], label="COM height")
+    ax[4].set_ylabel("m")
+    ax[4].set_xlabel("time (s)")
     for a in ax:
         a.legend(fontsize=7, ncol=4)
         a.grid(alpha=0.3)
@@ -150,6 +152,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--dead-zone", type=float, nargs=2, default=(0.0, 0.0), metavar=("P", "V"),
                    help="state-tracking dead zone on the prediction error (m, m/s)")
     p.add_argument("--z-neg", type=float, default=-0.01, help="end height of the swing foot Bezier, m (< 0: strike)")
+    p.add_argument("--gain", default="lqr", choices=("lqr", "deadbeat"), help="stepping feedback gain (default %(default)s)")
     p.add_argument("--impact-time", default="measured", choices=("measured", "nominal"),
                    help="horizon of the pre-impact prediction: measured step durations or T (default %(default)s)")
     p.add_argument("--accel", type=float, default=0.5, help="rate limit of the velocity command, m/s^2")
@@ -166,7 +169,7 @@ def main(argv: list[str] | None = None) -> dict:
         plateaus = parse_profile(args.profile or preset["profile"])
         cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma,
                             dead_zone=tuple(args.dead_zone), z_neg=args.z_neg,
-                            impact_time=args.impact_time)
+                            impact_time=args.impact_time, gain=args.gain)
     except ValueError as err:
         p.error(str(err))
     if args.accel <= 0:
@@ -211,7 +214,8 @@ def main(argv: list[str] | None = None) -> dict:
         for s in walker.steps[n_recorded:]:
             series.add(step_t=s.t, step_u_cmd=s.u_cmd, step_u_actual=s.u_actual, step_foothold=s.foothold,
                        step_x_sagittal=s.x_sagittal, step_x_lateral=s.x_lateral,
-                       step_theta_sagittal=model_vector(walker.stepping.sagittal.model(s.stance)))
+                       step_theta_sagittal=model_vector(walker.stepping.sagittal.model(s.stance)),
+                       step_theta_lateral=model_vector(walker.stepping.lateral.model(s.stance)))
         n_recorded = len(walker.steps)
         predicted = predicted_world_state(walker)
         series.add(swing_ref=walker.swing_ref, target_foothold=walker.swing_target, predicted_state=predicted)
@@ -232,7 +236,7 @@ def main(argv: list[str] | None = None) -> dict:
         "robot": args.robot, "backend": args.backend, "controller": args.controller, "fell": fell,
         "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall,
         "ticks": len(series.columns["t"]), "qp_failures": int(walker.wbc.qp.failures),
-        "t_ssp": t_ssp, "z0": z0, "impact_time": args.impact_time,
+        "t_ssp": t_ssp, "z0": z0, "impact_time": args.impact_time, "gain": args.gain,
         "mean_step_duration_s": float(np.mean(np.diff([s.t for s in walker.steps]))) if len(walker.steps) > 1 else None, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
         "slope_rad": args.slope, "drag": args.drag, "velocity_bias": args.velocity_bias,
         "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,

@@ -43,6 +43,17 @@ def test_short_walk_pybullet(tmp_path):
     assert err[0] < 0.1 and err[1] < 0.1, summary["plateaus"]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["mujoco", "pybullet"])
+def test_lateral_gait(tmp_path, backend):
+    """The lateral E1 gait (T = 0.4 s, z0 = 0.65 m) walks sideways at 0.2 m/s."""
+    summary = run(tmp_path, "--preset", "lateral", "--backend", backend, "--profile", "0:0:2,0:0.2:8")
+    assert not summary["fell"]
+    assert summary["t_ssp"] == 0.4 and summary["z0"] == 0.65
+    err = plateau_error(summary)
+    assert err[0] < 0.1 and err[1] < 0.1, summary["plateaus"]
+
+
 def test_profile_and_bad_arguments():
     assert walk.parse_profile("0:0:1,0.5:0.1:2") == [(0.0, 0.0, 1.0), (0.5, 0.1, 2.0)]
     with pytest.raises(ValueError, match="bad profile entry '0.5:0'"):
@@ -51,6 +62,8 @@ def test_profile_and_bad_arguments():
         walk.main(["--controller", "mpc"])
     with pytest.raises(ValueError, match="t_ssp"):
         WalkingConfig(t_ssp=-0.3)
+    with pytest.raises(ValueError, match="impact_time must be 'nominal' or 'measured', got 'soon'"):
+        WalkingConfig(impact_time="soon")
     with pytest.raises(ValueError, match="unknown stepping controller 'mpc'"):
         WalkingConfig(controller="mpc")
     with pytest.raises(ValueError, match="feet 'left' and 'right'"):

@@ -52,8 +52,7 @@ class WalkingConfig:
     t_ssp: float = 0.3
     step_width: float = 0.3
     step_limits: planners.StepLimits = field(default_factory=planners.StepLimits)
-    # Stepping feedback: LQR (Q = I, R = 10). The deadbeat gain drives the lateral P2 orbit of the
-    # simulated Cassie unstable (steps grow until they saturate); LQR settles (see README).
+    # Stepping feedback: LQR (Q = I, R = 10) or "deadbeat"; both walk E1 (README).
     gain: str = "lqr"
     z_max: float = 0.2
     z_neg: float = -0.01
