@@ -99,6 +99,11 @@ class SimConfig:
         """(3,) unit upward normal of the floor in the world frame."""
         return quat_to_matrix(self.floor_quat_xyzw)[:, 2]
 
+    def floor_height(self, x: float, y: float) -> float:
+        """Height (m) of the floor plane (through the origin) at the world point ``(x, y)``."""
+        n = self.floor_normal
+        return float(-(n[0] * x + n[1] * y) / n[2])
+
 
 @dataclass
 class State:

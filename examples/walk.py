@@ -159,8 +159,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--payload", type=float, default=0.0, help="unknown box on the pelvis, kg")
     p.add_argument("--leg-scale", type=float, default=1.0, help="unknown leg mass/inertia factor")
     p.add_argument("--drag", default=None, help="horizontal drag on the pelvis 'Fx:Fy', ramped in over 5 s")
-    p.add_argument("--slope", type=float, default=0.0, help="floor slope about y, rad")
-    p.add_argument("--velocity-bias", type=float, default=0.0, help="bias on the forward velocity estimate, m/s")
+    p.add_argument("--slope", type=float, default=0.0, help="floor slope about y, rad (> 0: the floor descends along +x, downhill walking forward)")
+    p.add_argument("--velocity-bias", type=float, default=0.0, help="bias on the forward COM velocity the stepping controller sees, m/s, ramped in over 5 s (E4)")
     args = p.parse_args(argv)
     preset = PRESETS[args.preset]
     t_ssp = preset["t_ssp"] if args.t_ssp is None else args.t_ssp
@@ -169,7 +169,9 @@ def main(argv: list[str] | None = None) -> dict:
         plateaus = parse_profile(args.profile or preset["profile"])
         cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma,
                             dead_zone=tuple(args.dead_zone), z_neg=args.z_neg,
-                            impact_time=args.impact_time, gain=args.gain)
+                            impact_time=args.impact_time, gain=args.gain,
+                            # on a slope the swing foot lands parallel to the stance foot (as in the paper)
+                            swing_orientation="stance" if args.slope else "level")
     except ValueError as err:
         p.error(str(err))
     if args.accel <= 0:
@@ -185,7 +187,6 @@ def main(argv: list[str] | None = None) -> dict:
     if args.drag:
         fx, fy = (float(x) for x in args.drag.split(":"))
         sim.set_external_force(backends.ramp([fx, fy, 0.0], 5.0, start=cfg.settle_time + cfg.launch_time))
-    sim.set_velocity_bias([args.velocity_bias, 0.0, 0.0])
     profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
     duration = args.duration or float(profile.ends[-1])
     viewer = None
@@ -206,6 +207,8 @@ def main(argv: list[str] | None = None) -> dict:
         contacts = sim.contacts()
         foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in feet.items()}
         v_cmd = profile(state.t, sim.control_dt)
+        # E4: the bias on the stepping controller's velocity estimate comes in over 5 s of walking
+        walker.velocity_bias[0] = args.velocity_bias * min(max((state.t - profile.t0) / 5.0, 0.0), 1.0)
         res = walker.update(state.t, state.q, state.v, foot_force, tuple(v_cmd))  # plan + QP
         sim.step(res.tau)                                                       # simulate
         true = sim.state()
@@ -225,9 +228,11 @@ def main(argv: list[str] | None = None) -> dict:
                           predicted_state=predicted, contact_forces=contact_arrows(walker.cache, contacts),
                           external_force=(true.q[:3], sim.applied_external_force))
         tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
-        if true.q[2] < FALL_HEIGHT or tilt > FALL_TILT_DEG:
+        height = true.q[2] - sim.config.floor_height(true.q[0], true.q[1])  # above the floor under it
+        if height < FALL_HEIGHT or tilt > FALL_TILT_DEG:
             fell = True
-            logging.warning("robot fell at t = %.2f s (pelvis %.2f m, tilt %.0f deg)", true.t, true.q[2], tilt)
+            logging.warning("robot fell at t = %.2f s (pelvis %.2f m above the floor, tilt %.0f deg)",
+                            true.t, height, tilt)
             break
     wall = clock.elapsed()
     sim_time = float(sim.time)

@@ -278,6 +278,8 @@ def test_floor_orientation_matches_the_setting(cassie):
     for axis, normal in (("y", [np.sin(0.1), 0.0, np.cos(0.1)]), ("x", [0.0, -np.sin(0.1), np.cos(0.1)])):
         with backends.make("mujoco", cassie, slope=0.1, slope_axis=axis) as s:
             np.testing.assert_allclose(s.config.floor_normal, normal, atol=1e-15)
+            point = np.array([0.7, -0.4, s.config.floor_height(0.7, -0.4)])
+            assert abs(point @ s.config.floor_normal) < 1e-15  # on the plane through the origin
             gid = mujoco.mj_name2id(s.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
             np.testing.assert_allclose(s.data.geom_xmat[gid].reshape(3, 3)[:, 2], normal, atol=1e-12)
         with backends.make("pybullet", cassie, slope=0.1, slope_axis=axis) as s:

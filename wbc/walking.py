@@ -66,12 +66,18 @@ class WalkingConfig:
     # Horizon of the pre-impact prediction: "nominal" (T, as in the paper) or "measured"
     # (the average single-support duration of the last steps; see ImpactTimeEstimator).
     impact_time: str = "measured"
+    # Bias (heading frame, m/s) added to the COM velocity of the S2S state: the paper's
+    # "biased estimation" experiment (E4) adds +0.4 m/s forward to what the stepping sees.
+    s2s_velocity_bias: tuple[float, float] = (0.0, 0.0)
     touchdown_force: float = 20.0
     min_impact_phase: float = 0.5
     learn_on_predicted_state: bool = True
     # Past this phase the planned step is held: a target still moving at touchdown is chased
     # with a lag, and the foot lands wider than planned (1: re-plan until touchdown).
     step_freeze_phase: float = 0.6
+    # Swing foot orientation: "level" (heading only) or "stance" (parallel to the stance foot,
+    # the paper's choice on slopes).
+    swing_orientation: str = "level"
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
     settle_time: float = 0.5
@@ -86,6 +92,8 @@ class WalkingConfig:
         for name in ("launch_time", "settle_time"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.swing_orientation not in ("level", "stance"):
+            raise ValueError(f"swing_orientation must be 'level' or 'stance', got {self.swing_orientation!r}")
         if self.impact_time not in ("nominal", "measured"):
             raise ValueError(f"impact_time must be 'nominal' or 'measured', got {self.impact_time!r}")
         if self.controller not in planners.CONTROLLER_NAMES:
@@ -153,6 +161,7 @@ class WalkingController:
         self.swing_target = np.zeros(3)
         self.swing_ref = np.zeros(3)
         self.heading = 0.0
+        self.velocity_bias = np.array(cfg.s2s_velocity_bias, dtype=float)  # (2,), may be changed live
         self.rz = np.eye(3)  # heading rotation, fixed at the launch
         self._started = False
         self._t_start: float | None = None
@@ -235,7 +244,8 @@ class WalkingController:
         rz = self.rz
         p = rz.T @ (self.cache.com - ps)
         v = rz.T @ self.cache.com_velocity
-        return np.array([p[0], v[0]]), np.array([p[1], v[1]])
+        b = self.velocity_bias
+        return np.array([p[0], v[0] + b[0]]), np.array([p[1], v[1] + b[1]])
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, swing_contact_force: dict[str, float],
                v_des: tuple[float, float]) -> QPResult:
@@ -321,8 +331,14 @@ class WalkingController:
         self.swing_target[:] = ps + rz @ np.array([self.u_cmd[0], self.u_cmd[1], 0.0])
         task = self.wbc.swing_position[stance.other.value]
         task.set_reference(pos, vel, acc)
-        self.wbc.swing_orientation[stance.other.value].set_reference(rz @ self._foot_rot0[stance.other.value],
-                                                                     np.zeros(3), np.zeros(3))
+        swing_rot = self._foot_rot0[stance.other.value]
+        if cfg.swing_orientation == "stance":  # the ground under the stance foot, heading included
+            body = self.wbc.swing_orientation[stance.value].frame
+            ground = self.cache.placement(self.cache.frame_id(body)).rotation @ self._foot_rot0[stance.value].T
+            swing_rot = ground @ swing_rot
+        else:
+            swing_rot = rz @ swing_rot
+        self.wbc.swing_orientation[stance.other.value].set_reference(swing_rot, np.zeros(3), np.zeros(3))
         com = self.trajectories.com_height(tau, self.com_z_start, cfg.z0, cfg.t_ssp)
         self.wbc.com.set_reference(np.array([0.0, 0.0, ps[2] + com.pos]), np.array([0.0, 0.0, com.vel]),
                                    np.array([0.0, 0.0, com.acc]))

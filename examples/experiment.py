@@ -1,0 +1,198 @@
+"""The paper's disturbance experiments (E2-E7): every stepping controller on the same plant.
+
+    python examples/experiment.py e2                       # 10 kg box on the pelvis, MuJoCo
+    python examples/experiment.py e4 --backend pybullet    # +0.4 m/s forward velocity bias
+    python examples/experiment.py e5 --forces 25 50 100    # drag while stepping in place
+    python examples/experiment.py e7 --jobs 2              # adaptation gain sweep, 2 runs at a time
+
+Each experiment is a list of runs of ``examples/walk.py`` (one per controller, per force,
+slope or gain), written to ``DIR/<run>/``; this script adds what the experiment measures to
+``DIR/summary.json`` (``runs``: one entry per run with its plateau errors and metrics),
+``DIR/timeseries.npz`` (velocity from foot placement per run) and ``DIR/plot.png``. The
+controller never knows the disturbance. ``fell`` is true if any run fell (H-LIP is expected
+to in some of them: that is the paper's point, reported, not hidden).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import walk  # noqa: E402
+from common import TimeSeries, WallClock, finish, parser, run_dir  # noqa: E402
+
+import planners  # noqa: E402
+
+CONTROLLERS = tuple(planners.CONTROLLER_NAMES)
+FORWARD = "0:0:10,0.5:0:10,1.0:0:10"  # the forward plateaus of E1
+
+
+@dataclass
+class Run:
+    """One walk of an experiment: a label, the stepping controller and walk.py arguments."""
+
+    label: str
+    controller: str
+    args: list[str] = field(default_factory=list)
+
+
+def experiment_runs(name: str, controllers: tuple[str, ...], forces: list[float], gammas: list[float]) -> list[Run]:
+    """The runs of experiment ``name`` (E2-E7 of the paper, see docs in README)."""
+    if name == "e2":  # heavy load: 10 kg box on the pelvis (30 % of the robot)
+        return [Run(c, c, ["--payload", "10", "--profile", FORWARD]) for c in controllers]
+    if name == "e3":  # leg link masses and inertias x2.5 (33.3 -> 45.2 kg)
+        return [Run(c, c, ["--leg-scale", "2.5", "--profile", FORWARD]) for c in controllers]
+    if name == "e4":  # +0.4 m/s on the forward COM velocity estimate
+        return [Run(c, c, ["--velocity-bias", "0.4", "--profile", "0:0:10,0.5:0:10"]) for c in controllers]
+    if name == "e5":  # drag ramped 0 -> F over 5 s while stepping in place (sagittal and lateral)
+        runs = []
+        for f in forces:
+            for axis, drag in (("x", f"{f}:0"), ("y", f"0:{f}")):
+                if axis == "y" and f > 50:  # the paper goes to 50 N sideways
+                    continue
+                runs += [Run(f"{c}-F{axis}{f:g}", c, ["--drag", drag, "--profile", "0:0:30"]) for c in controllers]
+        return runs
+    if name == "e6":  # slopes: the floor descends (+) or rises (-) along the walking direction
+        return [Run(f"{c}-slope{s:+g}", c, ["--slope", f"{s}", "--profile", FORWARD])
+                for s in (0.1, -0.1) for c in controllers]
+    if name == "e7":  # adaptation gain sweep (adaptive controllers only)
+        return [Run(f"{c}-gamma{g:g}", c, ["--gamma", f"{g}", "--profile", FORWARD])
+                for g in gammas for c in controllers if c != "hlip"]
+    raise ValueError(f"unknown experiment {name!r}; choose one of {list(EXPERIMENTS)}")
+
+
+EXPERIMENTS = {
+    "e2": "heavy load: unknown 10 kg box on the pelvis",
+    "e3": "leg masses and inertias x2.5, controller model unchanged",
+    "e4": "+0.4 m/s bias on the forward velocity estimate",
+    "e5": "horizontal drag on the pelvis, ramped in over 5 s, stepping in place",
+    "e6": "slopes of +-0.1 rad (swing foot parallel to the stance foot)",
+    "e7": "adaptation gain sweep",
+}
+
+
+def _walk(argv: list[str]) -> dict:
+    logging.getLogger().setLevel(logging.ERROR)
+    return walk.main(argv)
+
+
+def run_metrics(run_out: str, summary: dict) -> dict:
+    """What the experiments read from one run's step records.
+
+    ``steps``: commanded and actual forward step, and the walked period, averaged over the
+    last 3 s (E3: state tracking brings the commanded step to u*, output tracking the actual
+    one); ``drift``: distance from the first to the last foothold over the elapsed time,
+    over steps 0-80 and 80-100 (E5's metric, m/s).
+    """
+    z = np.load(os.path.join(run_out, "timeseries.npz"))
+    out: dict = {}
+    if "step_t" not in z or len(z["step_t"]) < 4:
+        return out
+    t, fh = z["step_t"], z["step_foothold"][:, :2]
+    last = t >= t[-1] - walk.WINDOW
+    period = float(np.mean(np.diff(t[last]))) if last.sum() > 1 else None
+    out["last_window"] = {"u_cmd_x": float(z["step_u_cmd"][last, 0].mean()),
+                          "u_actual_x": float(z["step_u_actual"][last, 0].mean()), "period_s": period}
+    drift = {}
+    for a, b in ((0, 80), (80, 100)):
+        if len(t) > b:
+            drift[f"steps_{a}_{b}"] = (np.linalg.norm(fh[b] - fh[a]) / (t[b] - t[a])).item()
+    out["drift_m_per_s"] = drift
+    return out
+
+
+def foot_placement_velocity(run_out: str) -> tuple[np.ndarray, np.ndarray]:
+    """(times (n,), velocity (n, 2)) from the same-foot displacement between touchdowns."""
+    z = np.load(os.path.join(run_out, "timeseries.npz"))
+    if "step_t" not in z or len(z["step_t"]) < 3:
+        return np.zeros(0), np.zeros((0, 2))
+    t, fh = z["step_t"], z["step_foothold"][:, :2]
+    return t[2:], (fh[2:] - fh[:-2]) / (t[2:] - t[:-2])[:, None]
+
+
+def plot(series: dict[str, np.ndarray], path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    labels = [k[3:] for k in series if k.startswith("vx_")]
+    fig, ax = plt.subplots(2, 1, figsize=(10, 8), sharex=True)
+    for lab in labels:
+        t = series.get(f"t_{lab}", np.zeros(0))
+        if len(t):
+            ax[0].plot(t, series[f"vx_{lab}"], ".-", ms=3, label=lab)
+            ax[1].plot(t, series[f"vy_{lab}"], ".-", ms=3, label=lab)
+    ax[0].set_ylabel("vx from foot placement (m/s)")
+    ax[1].set_ylabel("vy from foot placement (m/s)")
+    ax[1].set_xlabel("time (s)")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = parser("experiment", __doc__.splitlines()[0], default_duration=0.0)
+    p.add_argument("experiment", choices=sorted(EXPERIMENTS), help="which experiment")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
+                   help="stepping controllers to compare (default: all)")
+    p.add_argument("--forces", nargs="+", type=float, default=[25.0, 50.0, 75.0, 100.0],
+                   help="E5 drag forces, N (lateral runs up to 50 N)")
+    p.add_argument("--gammas", nargs="+", type=float, default=[0.05, 0.2, 0.5, 1.0], help="E7 adaptation gains")
+    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (no --viz then)")
+    args = p.parse_args(argv)
+    if args.jobs < 1:
+        p.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.viz and args.jobs > 1:
+        p.error("--viz needs --jobs 1 (one live view at a time)")
+    if any(f < 0 for f in args.forces) or any(g <= 0 for g in args.gammas):
+        p.error(f"--forces must be >= 0 and --gammas > 0, got {args.forces} and {args.gammas}")
+    out = run_dir(args)
+    runs = experiment_runs(args.experiment, tuple(args.controllers), args.forces, args.gammas)
+    common = ["--robot", args.robot, "--backend", args.backend, "--seed", str(args.seed)]
+    if args.duration:
+        common += ["--duration", str(args.duration)]
+    if args.viz:
+        common += ["--viz", args.viz]
+    argvs = [[*common, "--controller", r.controller, *r.args, "--out", os.path.join(out, r.label)] for r in runs]
+    clock = WallClock()
+    if args.jobs == 1:
+        results = [_walk(a) for a in argvs]
+    else:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            results = list(pool.map(_walk, argvs))
+    series = TimeSeries()
+    entries = []
+    for r, res in zip(runs, results):
+        run_out = os.path.join(out, r.label)
+        t, v = foot_placement_velocity(run_out)
+        for k in range(len(t)):
+            series.add(**{f"t_{r.label}": t[k], f"vx_{r.label}": v[k, 0], f"vy_{r.label}": v[k, 1]})
+        entries.append({"label": r.label, "controller": r.controller, "args": r.args, "fell": res["fell"],
+                        "sim_time_s": res["sim_time_s"], "plateaus": res["plateaus"], **run_metrics(run_out, res)})
+    wall = clock.elapsed()
+    sim_time = float(sum(r["sim_time_s"] for r in results))
+    summary = {
+        "experiment": args.experiment, "description": EXPERIMENTS[args.experiment], "backend": args.backend,
+        "fell": any(r["fell"] for r in results), "sim_time_s": sim_time, "wall_time_s": wall,
+        "realtime_factor": sim_time / wall, "ticks": int(sum(r["ticks"] for r in results)),
+        "qp_failures": int(sum(r["qp_failures"] for r in results)), "runs": entries,
+    }
+    summary = finish(out, summary, series, plot)
+    print(f"\n{args.experiment}: {EXPERIMENTS[args.experiment]} ({args.backend})")
+    for e in entries:
+        errs = " ".join("--" if pl["error"] is None else f"{pl['error'][0]:+.3f}/{pl['error'][1]:+.3f}"
+                        for pl in e["plateaus"])
+        drift = " ".join(f"drift {k} {v:.3f}" for k, v in e.get("drift_m_per_s", {}).items()) if args.experiment == "e5" else ""
+        print(f"  {e['label']:28s} fell={str(e['fell']):5s} errors {errs}  {drift}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
