@@ -49,7 +49,7 @@ def experiment_runs(name: str, controllers: tuple[str, ...], forces: list[float]
     if name == "e3":  # leg link masses and inertias x2.5 (33.3 -> 45.2 kg)
         return [Run(c, c, ["--leg-scale", "2.5", "--profile", FORWARD]) for c in controllers]
     if name == "e4":  # +0.4 m/s on the forward COM velocity estimate
-        return [Run(c, c, ["--velocity-bias", "0.4", "--profile", "0:0:10,0.5:0:10"]) for c in controllers]
+        return [Run(c, c, ["--velocity-bias", "0.4", "--profile", "1.0:0:20"]) for c in controllers]
     if name == "e5":  # drag ramped 0 -> F over 5 s while stepping in place (sagittal and lateral)
         runs = []
         for f in forces:
