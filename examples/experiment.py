@@ -77,9 +77,9 @@ EXPERIMENTS = {
 }
 
 
-def _walk(argv: list[str]) -> dict:
+def _quiet_worker() -> None:
+    """Worker processes of --jobs: only errors from the runs (each run prints its summary)."""
     logging.getLogger().setLevel(logging.ERROR)
-    return walk.main(argv)
 
 
 def run_metrics(run_out: str, summary: dict) -> dict:
@@ -163,10 +163,10 @@ def main(argv: list[str] | None = None) -> dict:
     argvs = [[*common, "--controller", r.controller, *r.args, "--out", os.path.join(out, r.label)] for r in runs]
     clock = WallClock()
     if args.jobs == 1:
-        results = [_walk(a) for a in argvs]
+        results = [walk.main(a) for a in argvs]
     else:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            results = list(pool.map(_walk, argvs))
+        with ProcessPoolExecutor(args.jobs, initializer=_quiet_worker) as pool:
+            results = list(pool.map(walk.main, argvs))
     series = TimeSeries()
     entries = []
     for r, res in zip(runs, results):
