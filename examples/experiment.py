@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
@@ -82,15 +83,14 @@ def _quiet_worker() -> None:
     logging.getLogger().setLevel(logging.ERROR)
 
 
-def run_metrics(run_out: str, summary: dict) -> dict:
-    """What the experiments read from one run's step records.
+def run_metrics(z: Mapping[str, np.ndarray]) -> dict:
+    """What the experiments read from one run's step records (``z``: its timeseries.npz).
 
-    ``steps``: commanded and actual forward step, and the walked period, averaged over the
+    ``last_window``: commanded and actual forward step, and the walked period, averaged over the
     last 3 s (E3: state tracking brings the commanded step to u*, output tracking the actual
     one); ``drift``: distance from the first to the last foothold over the elapsed time,
     over steps 0-80 and 80-100 (E5's metric, m/s).
     """
-    z = np.load(os.path.join(run_out, "timeseries.npz"))
     out: dict = {}
     if "step_t" not in z or len(z["step_t"]) < 4:
         return out
@@ -105,15 +105,6 @@ def run_metrics(run_out: str, summary: dict) -> dict:
             drift[f"steps_{a}_{b}"] = (np.linalg.norm(fh[b] - fh[a]) / (t[b] - t[a])).item()
     out["drift_m_per_s"] = drift
     return out
-
-
-def foot_placement_velocity(run_out: str) -> tuple[np.ndarray, np.ndarray]:
-    """(times (n,), velocity (n, 2)) from the same-foot displacement between touchdowns."""
-    z = np.load(os.path.join(run_out, "timeseries.npz"))
-    if "step_t" not in z or len(z["step_t"]) < 3:
-        return np.zeros(0), np.zeros((0, 2))
-    t, fh = z["step_t"], z["step_foothold"][:, :2]
-    return t[2:], (fh[2:] - fh[:-2]) / (t[2:] - t[:-2])[:, None]
 
 
 def plot(series: dict[str, np.ndarray], path: str) -> None:
@@ -170,12 +161,13 @@ def main(argv: list[str] | None = None) -> dict:
     series = TimeSeries()
     entries = []
     for r, res in zip(runs, results):
-        run_out = os.path.join(out, r.label)
-        t, v = foot_placement_velocity(run_out)
+        z = np.load(os.path.join(out, r.label, "timeseries.npz"))
+        t, v = (walk.foot_placement_velocity(z["step_t"], z["step_foothold"]) if "step_t" in z
+                else (np.zeros(0), np.zeros((0, 2))))
         for k in range(len(t)):
             series.add(**{f"t_{r.label}": t[k], f"vx_{r.label}": v[k, 0], f"vy_{r.label}": v[k, 1]})
         entries.append({"label": r.label, "controller": r.controller, "args": r.args, "fell": res["fell"],
-                        "sim_time_s": res["sim_time_s"], "plateaus": res["plateaus"], **run_metrics(run_out, res)})
+                        "sim_time_s": res["sim_time_s"], "plateaus": res["plateaus"], **run_metrics(z)})
     wall = clock.elapsed()
     sim_time = float(sum(r["sim_time_s"] for r in results))
     summary = {

@@ -91,6 +91,17 @@ def plateau_velocities(steps, profile: VelocityProfile) -> list[dict]:
     return out
 
 
+def foot_placement_velocity(step_t: np.ndarray, footholds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(times (n-2,), velocity (n-2, 2)) from the same-foot displacement between touchdowns.
+
+    ``step_t (n,)``: touchdown times; ``footholds (n, >=2)``: where each touchdown landed.
+    """
+    if len(step_t) < 3:
+        return np.zeros(0), np.zeros((0, 2))
+    fh = footholds[:, :2]
+    return step_t[2:], (fh[2:] - fh[:-2]) / (step_t[2:] - step_t[:-2])[:, None]
+
+
 def plot(series: dict[str, np.ndarray], path: str) -> None:
     import matplotlib.pyplot as plt
 
@@ -99,10 +110,10 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
     ax[0].plot(t, series["v_cmd"][:, 0], "k--", label="commanded vx")
     ax[0].plot(t, series["v_cmd"][:, 1], "k:", label="commanded vy")
     if "step_t" in series and len(series["step_t"]) > 2:
-        st, fh = series["step_t"], series["step_foothold"]
-        v = (fh[2:, :2] - fh[:-2, :2]) / (st[2:] - st[:-2])[:, None]  # same-foot displacement
-        ax[0].plot(st[2:], v[:, 0], ".-", label="actual vx (foot placement)")
-        ax[0].plot(st[2:], v[:, 1], ".-", label="actual vy (foot placement)")
+        st = series["step_t"]
+        tv, v = foot_placement_velocity(st, series["step_foothold"])
+        ax[0].plot(tv, v[:, 0], ".-", label="actual vx (foot placement)")
+        ax[0].plot(tv, v[:, 1], ".-", label="actual vy (foot placement)")
         ax[1].plot(st, series["step_u_cmd"][:, 0], ".", label="commanded step x")
         ax[1].plot(st, series["step_u_actual"][:, 0], "x", label="actual step x")
         ax[1].plot(st, series["step_u_cmd"][:, 1], ".", label="commanded step y")

@@ -148,11 +148,10 @@ class WalkingController:
         self.impact_timer = planners.ImpactTimeEstimator(cfg.t_ssp, t_min=cfg.min_impact_phase * cfg.t_ssp)
         self.sole = {f: self.cache.frame_id(f"{f}-sole") for f in ("left", "right")}
         self.ankle_motor = {f: self._ankle_motor(f) for f in ("left", "right")}
-        self._foot_rot0 = {}
+        # foot body frames (the swing-orientation task frames) and their standing orientations
+        self._foot_body = {f: self.cache.frame_id(self.wbc.swing_orientation[f].frame) for f in ("left", "right")}
         self.cache.update(robot.q_stand, np.zeros(robot.model.nv))
-        for f in ("left", "right"):
-            body = self.wbc.swing_orientation[f].frame
-            self._foot_rot0[f] = self.cache.placement(self.cache.frame_id(body)).rotation.copy()
+        self._foot_rot0 = {f: self.cache.placement(i).rotation.copy() for f, i in self._foot_body.items()}
         self.steps: list[StepRecord] = []
         self.u_cmd = np.zeros(2)
         self.x_pre = np.zeros((2, 2))  # predicted pre-impact states (sagittal, lateral)
@@ -324,17 +323,13 @@ class WalkingController:
         pos = ps + rz @ np.array([hor.pos[0], hor.pos[1], ver.pos])
         vel = rz @ np.array([hor.vel[0], hor.vel[1], ver.vel])
         acc = rz @ np.array([hor.acc[0], hor.acc[1], ver.acc])
-        if t_step >= cfg.t_ssp:  # late touchdown: keep pressing the foot down
-            vel[2], acc[2] = -0.2, 0.0
-            pos[2] = ps[2] + cfg.z_neg - 0.2 * (t_step - cfg.t_ssp)
         self.swing_ref[:] = pos
         self.swing_target[:] = ps + rz @ np.array([self.u_cmd[0], self.u_cmd[1], 0.0])
         task = self.wbc.swing_position[stance.other.value]
         task.set_reference(pos, vel, acc)
         swing_rot = self._foot_rot0[stance.other.value]
         if cfg.swing_orientation == "stance":  # the ground under the stance foot, heading included
-            body = self.wbc.swing_orientation[stance.value].frame
-            ground = self.cache.placement(self.cache.frame_id(body)).rotation @ self._foot_rot0[stance.value].T
+            ground = self.cache.placement(self._foot_body[stance.value]).rotation @ self._foot_rot0[stance.value].T
             swing_rot = ground @ swing_rot
         else:
             swing_rot = rz @ swing_rot
