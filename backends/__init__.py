@@ -4,6 +4,12 @@
 >>> sim = backends.make("mujoco", robots.load("cassie"))      # doctest: +SKIP
 >>> sim.reset(); sim.step(np.zeros(sim.nu)); s = sim.state()  # doctest: +SKIP
 
+A user's own plant file of the robot (MuJoCo MJCF) with a map TOML (``docs/user-plant.md``):
+
+>>> sim = backends.make("mujoco", robots.load("cassie"), plant="my_cassie.xml", plant_map="my_cassie.toml")  # doctest: +SKIP
+
+Other engines: :func:`register` a factory, then :func:`make` accepts its name.
+
 Disturbances of the paper: :meth:`Backend.set_external_force` (constant, callable or
 :func:`ramp`), ``slope=`` in :func:`make`, :meth:`Backend.set_velocity_bias`, and robot
 variants (``robots.load("cassie", payload_mass=10.0)``, ``leg_mass_scale=2.5``).
@@ -11,10 +17,13 @@ variants (``robots.load("cassie", payload_mass=10.0)``, ``leg_mass_scale=2.5``).
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
+
 from .base import Backend, Contact, FloorContact, SimConfig, State
 from .disturbances import pulse, ramp
 
-__all__ = ["make", "available", "Backend", "State", "Contact", "FloorContact", "SimConfig", "ramp", "pulse"]
+__all__ = ["make", "available", "register", "unregister", "Backend", "State", "Contact", "FloorContact", "SimConfig", "ramp", "pulse"]
 
 
 def _mujoco():
@@ -29,16 +38,58 @@ def _pybullet():
     return PybulletBackend
 
 
-_BACKENDS = {"mujoco": _mujoco, "pybullet": _pybullet}
+def _user_plant():
+    from .user_plant import UserPlantBackend
+
+    return UserPlantBackend
+
+
+_BUILTIN = ("mujoco", "pybullet")
+_BACKENDS: dict[str, Callable[[], Callable[..., Backend]]] = {"mujoco": _mujoco, "pybullet": _pybullet}
 
 
 def available() -> list[str]:
-    """Names accepted by :func:`make`."""
+    """Names accepted by :func:`make` (built-in and registered)."""
     return sorted(_BACKENDS)
 
 
+def register(name: str, factory: Callable[..., Backend], *, replace: bool = False) -> None:
+    """Make ``factory`` available to :func:`make` under ``name`` (case-insensitive).
+
+    Args:
+        name: a new backend name (``"mujoco"`` and ``"pybullet"`` cannot be replaced).
+        factory: called as ``factory(robot, config, **engine_options)`` with a validated
+            :class:`SimConfig`; returns a :class:`Backend` (a Backend subclass works as is).
+        replace: allow replacing a name registered before.
+
+    Raises:
+        ValueError: bad name, not callable, or the name exists and ``replace`` is False.
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"backend name must be a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise ValueError(f"backend factory for {name!r} must be callable, got {factory!r}")
+    key = name.lower()
+    if key in _BUILTIN:
+        raise ValueError(f"backend {name!r} is built in and cannot be replaced; register another name")
+    if key in _BACKENDS and not replace:
+        raise ValueError(f"backend {name!r} is already registered; pass replace=True to replace it")
+    _BACKENDS[key] = lambda: factory
+
+
+def unregister(name: str) -> None:
+    """Remove a backend added by :func:`register` (built-in ones stay)."""
+    key = name.lower() if isinstance(name, str) else name
+    if key in _BUILTIN:
+        raise ValueError(f"backend {name!r} is built in and cannot be removed")
+    if key not in _BACKENDS:
+        raise ValueError(f"backend {name!r} is not registered; registered: {', '.join(available())}")
+    del _BACKENDS[key]
+
+
 def make(name: str, robot, *, control_dt: float = 0.001, sim_dt: float = 0.0005, gravity: bool = True,
-         slope: float = 0.0, slope_axis: str = "y", friction: float = 1.0, fixed_base: bool = False, **engine_options) -> Backend:
+         slope: float = 0.0, slope_axis: str = "y", friction: float | None = None, fixed_base: bool = False,
+         plant: str | os.PathLike | None = None, plant_map=None, **engine_options) -> Backend:
     """Create a backend simulating ``robot`` (a :class:`robots.RobotModel`), reset to ``robot.q_stand``.
 
     Args:
@@ -48,11 +99,18 @@ def make(name: str, robot, *, control_dt: float = 0.001, sim_dt: float = 0.0005,
         sim_dt: physics time step, s.
         gravity: -9.81 m/s^2 along world z if True, none if False.
         slope: floor inclination, rad, about the world ``slope_axis`` ("x" or "y") through the origin.
-        friction: robot-floor sliding friction coefficient.
+        friction: robot-floor sliding friction coefficient (default: the randomized plant's
+            floor friction if ``robot.plant`` drew one, else 1).
         fixed_base: weld the pelvis to the world (at the pose given to reset).
+        plant: a user's own plant file of the robot (MJCF, ``"mujoco"`` only): simulate it instead
+            of stepwise's generated model (:class:`backends.user_plant.UserPlantBackend`); state
+            and torques stay in ``robot``'s conventions. Needs ``plant_map``.
+        plant_map: path of the map TOML (or a :class:`backends.plant_map.PlantMap`) relating
+            ``plant`` to ``robot``; see ``docs/user-plant.md``. The fit is checked on creation.
         **engine_options: engine-specific settings, passed to the backend class: PyBullet takes
             ``solver_iterations`` (default 50, PyBullet's own) and ``armature`` (``"rotors"``, default, or
-            ``"none"``); MuJoCo takes none.
+            ``"none"``); MuJoCo takes none; with ``plant``: ``check`` (default True) and ``tolerance``
+            (a :class:`backends.user_plant.FitTolerance`). Registered backends get them all.
 
     Raises:
         ValueError: unknown name, or a bad setting (the message names it).
@@ -62,12 +120,30 @@ def make(name: str, robot, *, control_dt: float = 0.001, sim_dt: float = 0.0005,
     for attr in ("mjcf_path", "urdf_path", "model", "q_stand"):
         if not hasattr(robot, attr):
             raise ValueError(f"robot must be a robots.RobotModel (missing {attr!r}), got {type(robot).__name__}")
+    factory, engine_options = _resolve_factory(name.lower(), plant, plant_map, engine_options)
+    if friction is None:
+        plant = getattr(robot, "plant", None)
+        friction = plant.floor_friction if plant is not None and plant.floor_friction is not None else 1.0
     config = SimConfig(control_dt=control_dt, sim_dt=sim_dt, gravity=gravity, slope=slope, slope_axis=slope_axis,
                        friction=friction, fixed_base=fixed_base)
-    cls = _BACKENDS[name.lower()]()
     try:
-        return cls(robot, config, **engine_options)
+        return factory(robot, config, **engine_options)
     except TypeError as exc:
         if engine_options:
             raise ValueError(f"bad engine option(s) {sorted(engine_options)} for {name!r}: {exc}") from exc
         raise
+
+
+def _resolve_factory(key: str, plant, plant_map, engine_options: dict) -> tuple[Callable[..., Backend], dict]:
+    """The backend factory for ``make`` and its engine options (with the user plant's, if any)."""
+    if plant is None:
+        if plant_map is not None:
+            raise ValueError("plant_map given without plant (the user's plant file)")
+        return _BACKENDS[key](), engine_options
+    if key == "pybullet":
+        raise ValueError("a user plant file (plant=...) is not supported with the 'pybullet' backend yet; use "
+                         "'mujoco' with an MJCF plant")
+    if plant_map is None:
+        raise ValueError(f"plant={os.fspath(plant)!r} needs plant_map= (the map TOML, see docs/user-plant.md)")
+    factory = _user_plant() if key == "mujoco" else _BACKENDS[key]()
+    return factory, {"plant": plant, "plant_map": plant_map, **engine_options}

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from abc import ABC, abstractmethod
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -173,6 +174,28 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     ])
 
 
+def matrix_to_quat(r: np.ndarray, hemisphere: np.ndarray | None = None) -> np.ndarray:
+    """Unit quaternion ``[x y z w]`` (4,) of a rotation (3, 3); on the side of ``hemisphere`` (4,) if given."""
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        out = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s]
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        out = [0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        out = [(r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        out = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s]
+    out = np.asarray(out)
+    out /= np.linalg.norm(out)
+    if hemisphere is not None and out @ hemisphere < 0:
+        out = -out
+    return out
+
+
 class Backend(ABC):
     """One simulated robot in one physics engine, stepped at ``control_dt``.
 
@@ -204,6 +227,23 @@ class Backend(ABC):
         self._saturated = np.zeros(self.nu, dtype=bool)
         self._saturation_count = 0
         self._closed = False
+        # plant error on actuation and measurement (a randomized plant, see robots.randomize)
+        plant = getattr(robot, "plant", None)
+        self.plant = plant
+        self._strength = np.ones(self.nu) if plant is None else plant.motor_strength_array(self.nu)
+        self._latency = 0 if plant is None else int(plant.latency_ticks)
+        self._torque_queue: deque = deque()
+        self._noise_seed = None if plant is None else [int(plant.seed), 1001]
+        self._noise_rng = np.random.default_rng(self._noise_seed)
+        self._q_noise = 0.0 if plant is None else float(plant.q_noise)
+        self._v_noise = 0.0 if plant is None else float(plant.v_noise)
+        self._imu_rot = None
+        self._gyro_bias = np.zeros(3)
+        if plant is not None and (any(plant.imu_tilt) or any(plant.gyro_bias)):
+            roll, pitch = plant.imu_tilt
+            cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+            self._imu_rot = np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])  # Ry Rx
+            self._gyro_bias = np.asarray(plant.gyro_bias, dtype=float)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -221,7 +261,8 @@ class Backend(ABC):
 
     @property
     def applied_torque(self) -> np.ndarray:
-        """(nu,) joint torques actually applied in the last step (after saturation), N m."""
+        """(nu,) joint torques actually applied in the last step (after saturation, and after the
+        plant's latency and motor strength when the robot is a randomized plant), N m."""
         return self._applied_torque.copy()
 
     @property
@@ -266,14 +307,18 @@ class Backend(ABC):
         self._applied_force = np.zeros(3)
         self._saturated = np.zeros(self.nu, dtype=bool)
         self._saturation_count = 0
+        self._torque_queue = deque(np.zeros(self.nu) for _ in range(self._latency))
+        self._noise_rng = np.random.default_rng(self._noise_seed)
         self._engine_reset(q, v)
         log.debug("%s: reset at base %s", self.name, q[:3])
 
     def step(self, tau: np.ndarray) -> None:
         """Apply joint torques tau (nu,) N m (``robot.actuated_joints`` order) for one control period.
 
-        Torques are clipped at ``±robot.torque_limit`` (see :attr:`saturation_count`); the
-        engine then advances ``control_dt / sim_dt`` substeps with tau held constant.
+        Torques are clipped at ``±robot.torque_limit`` (see :attr:`saturation_count`); a
+        randomized plant then delays them by its latency (control ticks) and scales them by its
+        motor strengths; the engine advances ``control_dt / sim_dt`` substeps with the result
+        held constant.
         """
         self._check_open()
         tau = self._check_vector(tau, self.nu, "tau")
@@ -283,6 +328,10 @@ class Backend(ABC):
         if n_sat:
             self._saturation_count += n_sat
             log.debug("%s t=%.4f: %d torque(s) saturated", self.name, self.time, n_sat)
+        if self._latency:
+            self._torque_queue.append(clipped)
+            clipped = self._torque_queue.popleft()
+        clipped = clipped * self._strength
         self._applied_torque = clipped
         for _ in range(self._substeps):
             force = self._current_force(self.time)
@@ -297,15 +346,30 @@ class Backend(ABC):
         return State(self.time, q, v)
 
     def measured_state(self) -> State:
-        """The state a biased estimator would report: :meth:`state` with the velocity bias.
+        """The state the robot's sensors would report: :meth:`state` with the velocity bias and,
+        for a randomized plant, its IMU bias and sensor noise.
 
         The world-frame bias b (3,) is added to the pelvis linear velocity, so
-        ``R @ v_lin_measured = R @ v_lin_true + b`` with R the pelvis orientation.
+        ``R @ v_lin_measured = R @ v_lin_true + b`` with R the pelvis orientation. A plant's
+        IMU bias tilts the measured pelvis orientation (roll, pitch in the world) and adds a
+        gyro bias to the angular velocity; its noise is white Gaussian on every coordinate of
+        q (std ``q_noise``, the quaternion left unit) and v (std ``v_noise``), drawn from a
+        stream seeded by the plant seed (the same at every reset).
         """
         s = self.state()
         if np.any(self._velocity_bias):
             rot = quat_to_matrix(s.q[3:7])
             s.v[:3] += rot.T @ self._velocity_bias
+        if self._imu_rot is not None:
+            rot = self._imu_rot @ quat_to_matrix(s.q[3:7])
+            s.q[3:7] = matrix_to_quat(rot, s.q[3:7])
+            s.v[3:6] += self._gyro_bias
+        if self._q_noise:
+            noise = self._noise_rng.normal(0.0, self._q_noise, self.nq)
+            noise[3:7] = 0.0
+            s.q += noise
+        if self._v_noise:
+            s.v += self._noise_rng.normal(0.0, self._v_noise, self.nv)
         return s
 
     def contacts(self) -> dict[str, Contact]:

@@ -14,7 +14,8 @@ Engine facts used here (PyBullet 3.2.7):
   With ``armature="rotors"`` (default) each motor gets a counter-rotating pair of rotor
   links geared to its joint by ``JOINT_GEAR`` constraints, which adds exactly the armature to
   the joint's inertia (see :mod:`backends._rotors`); ``armature="none"`` leaves it out.
-* No self-collision; floor is a static plane tilted by the slope.
+* No self-collision (a randomized plant may turn on leg-leg collisions); floor is a static
+  plane tilted by the slope.
 * :meth:`reset` restores a snapshot of the empty simulation (``restoreState``) before
   setting the state, so contact caches and solver warm starts never leak between runs.
 """
@@ -29,9 +30,10 @@ import numpy as np
 import pybullet as pb
 
 import robots
+from robots.mjcf import limb_of
 
 from ._rotors import Rotor, urdf_with_rotors
-from .base import Backend, FloorContact, SimConfig, quat_to_matrix
+from .base import Backend, FloorContact, SimConfig, matrix_to_quat, quat_to_matrix
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +91,7 @@ class PybulletBackend(Backend):
     def _build(self, robot, config: SimConfig, urdf_path: str, solver_iterations: int) -> None:
         """Populate the physics client: floor, robot, motors off, rotors, loops, snapshot."""
         cid = self.client
+        plant = self.plant
         pb.setTimeStep(config.sim_dt, physicsClientId=cid)
         pb.setGravity(*config.gravity_vector, physicsClientId=cid)
         pb.setPhysicsEngineParameter(numSubSteps=0, numSolverIterations=solver_iterations,
@@ -100,7 +103,9 @@ class PybulletBackend(Backend):
                           spinningFriction=0.0, physicsClientId=cid)
         q0 = robot.q_stand
         self.body = pb.loadURDF(urdf_path, basePosition=list(q0[:3]), baseOrientation=list(q0[3:7]),
-                                useFixedBase=bool(config.fixed_base), flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                                useFixedBase=bool(config.fixed_base),
+                                flags=pb.URDF_USE_INERTIA_FROM_FILE | (pb.URDF_USE_SELF_COLLISION
+                                                                       if plant is not None and plant.self_collision else 0),
                                 physicsClientId=cid)
         body = self.body
         n = pb.getNumJoints(body, physicsClientId=cid)
@@ -149,8 +154,11 @@ class PybulletBackend(Backend):
         if self.armature_ignored:
             log.info("pybullet without armature: ignoring %s", self.armature_ignored)
         moving = sorted(joint_of.values())  # robot joints and rotors (fixed joints have no motor)
+        # velocity motors off, except as Coulomb friction (a zero-velocity motor of force limit
+        # frictionloss) where the plant has joint friction
+        friction = {joint_of[j.name]: j.frictionloss for j in robot.description.joints if j.name in joint_of}
         pb.setJointMotorControlArray(body, moving, pb.VELOCITY_CONTROL, targetVelocities=[0.0] * len(moving),
-                                     forces=[0.0] * len(moving), physicsClientId=cid)
+                                     forces=[float(friction.get(i, 0.0)) for i in moving], physicsClientId=cid)
         # rotors: qdot_rotor = ratio * qdot_joint (Bullet's gear row is qdot_a + gearRatio * qdot_b = 0)
         self._rotor_joints = [joint_of[r.joint] for r in self.rotors]
         self._rotor_driven = np.array([pos[r.driven] for r in self.rotors], dtype=int)
@@ -171,6 +179,8 @@ class PybulletBackend(Backend):
             c = pb.createConstraint(body, l1, body, l2, pb.JOINT_POINT2POINT, [0, 0, 0], list(p1), list(p2),
                                     physicsClientId=cid)
             pb.changeConstraint(c, maxForce=LOOP_MAX_FORCE, physicsClientId=cid)
+            if plant is not None and plant.pybullet_loop_erp is not None:  # loop compliance
+                pb.changeConstraint(c, erp=plant.pybullet_loop_erp, physicsClientId=cid)
             self.loop_constraints.append(c)
 
         # contact spheres: link -> [(name, centre in the link's inertial frame)]
@@ -179,6 +189,21 @@ class PybulletBackend(Backend):
             link = link_of[c.body]
             centre = self._urdf_to_inertial(link, np.asarray(c.point) + c.radius * np.asarray(c.up))
             self._spheres.setdefault(link, []).append((c.name, centre))
+
+        if plant is not None and plant.pybullet_contact is not None:  # soft contacts
+            k, dmp = plant.pybullet_contact
+            for link in self._spheres:
+                pb.changeDynamics(body, link, contactStiffness=k, contactDamping=dmp, physicsClientId=cid)
+        if plant is not None and plant.self_collision:  # leg-leg collisions only
+            limb = limb_of(robot.description)
+            names = sorted(link_of, key=link_of.get)
+            pairs = 0
+            for ia, a in enumerate(names):
+                for b in names[ia + 1:]:
+                    other_limb = a in limb and b in limb and limb[a] != limb[b]
+                    pb.setCollisionFilterPair(body, body, link_of[a], link_of[b], int(other_limb), physicsClientId=cid)
+                    pairs += other_limb
+            log.info("pybullet: self collision on between %d link pairs of different limbs", pairs)
 
         # one call on one link sets the whole multibody's clamp; combined with other
         # changeDynamics arguments on every link it destabilised the robot in tests
@@ -252,10 +277,7 @@ class PybulletBackend(Backend):
         q = np.empty(self.nq)
         v = np.empty(self.nv)
         q[:3] = np.asarray(pos_c) - com_offset
-        quat = self._matrix_to_quat(rot)
-        if quat @ self._quat_ref < 0:  # keep the hemisphere of the quaternion given to reset()
-            quat = -quat
-        q[3:7] = quat
+        q[3:7] = matrix_to_quat(rot, self._quat_ref)  # the hemisphere of the quaternion given to reset()
         if self.config.fixed_base:
             v[:6] = 0.0
         else:
@@ -268,25 +290,6 @@ class PybulletBackend(Backend):
         q[self._pin_q] = qj
         v[self._pin_v] = vj
         return q, v
-
-    @staticmethod
-    def _matrix_to_quat(r: np.ndarray) -> np.ndarray:
-        """Unit quaternion ``[x y z w]`` of a rotation matrix (3, 3) (Shepperd's method)."""
-        tr = r[0, 0] + r[1, 1] + r[2, 2]
-        if tr > 0:
-            s = 2.0 * np.sqrt(tr + 1.0)
-            out = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s]
-        elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-            out = [0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
-        elif r[1, 1] > r[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-            out = [(r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
-        else:
-            s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-            out = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s]
-        out = np.asarray(out)
-        return out / np.linalg.norm(out)
 
     def _engine_floor_contacts(self) -> list[FloorContact]:
         points = pb.getContactPoints(bodyA=self.body, bodyB=self.floor, physicsClientId=self.client)

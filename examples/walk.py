@@ -21,7 +21,8 @@ from tqdm import tqdm
 import backends
 import planners
 import robots
-from common import TimeSeries, WallClock, contact_arrows, finish, parser, run_dir
+from common import (RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, finish, finite_float,
+                    nonnegative_float, parser, plant_draw, positive_float, run_dir)
 from wbc.walking import WalkingConfig, WalkingController
 
 FALL_HEIGHT = 0.55  # m: pelvis below this has fallen
@@ -35,6 +36,8 @@ PRESETS = {  # the two gaits of the paper's E1 (velocity tracking)
 
 def parse_profile(text: str) -> list[tuple[float, float, float]]:
     """``"vx:vy:seconds,..."`` -> [(vx, vy, duration)]; raises ValueError naming a bad entry."""
+    if not text.strip():
+        raise ValueError("empty profile: expected vx:vy:seconds,...")
     out = []
     for item in text.split(","):
         parts = item.split(":")
@@ -42,10 +45,50 @@ def parse_profile(text: str) -> list[tuple[float, float, float]]:
             vx, vy, dur = (float(p) for p in parts)
         except ValueError:
             raise ValueError(f"bad profile entry {item!r}: expected vx:vy:seconds") from None
+        if not all(np.isfinite([vx, vy, dur])):
+            raise ValueError(f"bad profile entry {item!r}: values must be finite")
         if dur <= 0:
             raise ValueError(f"bad profile entry {item!r}: duration must be > 0")
         out.append((vx, vy, dur))
     return out
+
+
+def parse_pushes(text: str) -> list[tuple[float, float, float, float]]:
+    """``"Fx:Fy:start:seconds,..."`` -> [(Fx, Fy, start, duration)] (N, s); ValueError names a bad entry."""
+    out = []
+    for item in text.split(","):
+        try:
+            fx, fy, t0, dur = (float(x) for x in item.split(":"))
+        except ValueError:
+            raise ValueError(f"bad push {item!r}: expected Fx:Fy:start:seconds") from None
+        if not all(np.isfinite([fx, fy, t0, dur])) or t0 < 0 or dur <= 0:
+            raise ValueError(f"bad push {item!r}: forces finite, start >= 0 s, duration > 0 s")
+        out.append((fx, fy, t0, dur))
+    return out
+
+
+def parse_drag(text: str) -> tuple[float, float]:
+    """``"Fx:Fy"`` -> (Fx, Fy) N; ValueError names a bad value."""
+    try:
+        fx, fy = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"bad --drag {text!r}: expected Fx:Fy (N)") from None
+    if not np.isfinite([fx, fy]).all():
+        raise ValueError(f"bad --drag {text!r}: forces must be finite")
+    return fx, fy
+
+
+def pelvis_force(drag: tuple[float, float] | None, pushes: list, ramp_start: float):
+    """The pelvis force profile ``t -> (3,)``: a drag ramped in over 5 s plus push pulses (None: none)."""
+    parts = []
+    if drag is not None and any(drag):
+        parts.append(backends.ramp([drag[0], drag[1], 0.0], 5.0, start=ramp_start))
+    parts += [backends.pulse([fx, fy, 0.0], t0, dur) for fx, fy, t0, dur in pushes]
+    if not parts:
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    return lambda t: sum(f(t) for f in parts)
 
 
 class VelocityProfile:
@@ -159,45 +202,51 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--profile", default=None, help="velocity plateaus vx:vy:seconds,... (default: the preset's)")
     p.add_argument("--T", dest="t_ssp", type=float, default=None, help="step (single support) time, s")
     p.add_argument("--z0", type=float, default=None, help="COM height, m")
-    p.add_argument("--gamma", type=float, default=0.2, help="adaptation gain (Gamma = gamma I)")
-    p.add_argument("--dead-zone", type=float, nargs=2, default=(0.0, 0.0), metavar=("P", "V"),
+    p.add_argument("--gamma", type=positive_float, default=0.2, help="adaptation gain (Gamma = gamma I)")
+    p.add_argument("--dead-zone", type=nonnegative_float, nargs=2, default=(0.0, 0.0), metavar=("P", "V"),
                    help="state-tracking dead zone on the prediction error (m, m/s)")
-    p.add_argument("--z-neg", type=float, default=-0.01, help="end height of the swing foot Bezier, m (< 0: strike)")
+    p.add_argument("--z-neg", type=finite_float, default=-0.01, help="end height of the swing foot Bezier, m (< 0: strike)")
     p.add_argument("--gain", default="lqr", choices=("lqr", "deadbeat"), help="stepping feedback gain (default %(default)s)")
     p.add_argument("--impact-time", default="measured", choices=("measured", "nominal"),
                    help="horizon of the pre-impact prediction: measured step durations or T (default %(default)s)")
-    p.add_argument("--accel", type=float, default=0.5, help="rate limit of the velocity command, m/s^2")
-    p.add_argument("--payload", type=float, default=0.0, help="unknown box on the pelvis, kg")
-    p.add_argument("--leg-scale", type=float, default=1.0, help="unknown leg mass/inertia factor")
+    p.add_argument("--safeguards", default="on", choices=("on", "off"),
+                   help="learning safeguards of the adaptive controllers (README, 'Robustness'; default %(default)s)")
+    p.add_argument("--accel", type=positive_float, default=0.5, help="rate limit of the velocity command, m/s^2")
+    p.add_argument("--payload", type=nonnegative_float, default=0.0, help="unknown box on the pelvis, kg")
+    p.add_argument("--leg-scale", type=positive_float, default=1.0, help="unknown leg mass/inertia factor")
     p.add_argument("--drag", default=None, help="horizontal drag on the pelvis 'Fx:Fy', ramped in over 5 s")
-    p.add_argument("--slope", type=float, default=0.0, help="floor slope about y, rad (> 0: the floor descends along +x, downhill walking forward)")
-    p.add_argument("--velocity-bias", type=float, default=0.0, help="bias on the forward COM velocity the stepping controller sees, m/s, ramped in over 5 s (E4)")
+    p.add_argument("--push", default=None, help="pelvis pushes 'Fx:Fy:start:seconds,...' (N, s since the start)")
+    p.add_argument("--slope", type=finite_float, default=0.0, help="floor slope about y, rad (> 0: the floor descends along +x, downhill walking forward)")
+    p.add_argument("--velocity-bias", type=finite_float, default=0.0, help="bias on the forward COM velocity the stepping controller sees, m/s, ramped in over 5 s (E4)")
+    add_plant_arguments(p)
     args = p.parse_args(argv)
     preset = PRESETS[args.preset]
     t_ssp = preset["t_ssp"] if args.t_ssp is None else args.t_ssp
     z0 = preset["z0"] if args.z0 is None else args.z0
     try:
-        plateaus = parse_profile(args.profile or preset["profile"])
+        plateaus = parse_profile(preset["profile"] if args.profile is None else args.profile)
+        drag = parse_drag(args.drag) if args.drag else None
+        pushes = parse_pushes(args.push) if args.push else []
+        if abs(args.slope) >= 0.5:
+            raise ValueError(f"--slope must be within (-0.5, 0.5) rad, got {args.slope}")
         cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma,
                             dead_zone=tuple(args.dead_zone), z_neg=args.z_neg,
                             impact_time=args.impact_time, gain=args.gain,
+                            safeguards=planners.Safeguards() if args.safeguards == "on" else planners.Safeguards.off(),
                             # on a slope the swing foot lands parallel to the stance foot (as in the paper)
                             swing_orientation="stance" if args.slope else "level")
     except ValueError as err:
         p.error(str(err))
-    if args.accel <= 0:
-        p.error(f"--accel must be > 0, got {args.accel}")
+    draw = plant_draw(args, p)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = run_dir(args)
 
-    plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale)
+    plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale, plant=draw)
     nominal = robots.load(args.robot)  # the controller's model: disturbances are unknown to it
     sim = backends.make(args.backend, plant, slope=args.slope)
     walker = WalkingController(nominal, cfg)
     sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
-    if args.drag:
-        fx, fy = (float(x) for x in args.drag.split(":"))
-        sim.set_external_force(backends.ramp([fx, fy, 0.0], 5.0, start=cfg.settle_time + cfg.launch_time))
+    sim.set_external_force(pelvis_force(drag, pushes, cfg.settle_time + cfg.launch_time))
     profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
     duration = args.duration or float(profile.ends[-1])
     viewer = None
@@ -212,49 +261,52 @@ def main(argv: list[str] | None = None) -> dict:
     feet = nominal.feet
     fell, n_recorded = False, 0
     clock = WallClock()
-    for _ in tqdm(range(int(round(duration / sim.control_dt))), desc=f"walk {args.controller}/{args.backend}",
-                  leave=False, mininterval=2.0):
-        state = sim.measured_state()                                            # observe
-        contacts = sim.contacts()
-        foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in feet.items()}
-        v_cmd = profile(state.t, sim.control_dt)
-        # E4: the bias on the stepping controller's velocity estimate comes in over 5 s of walking
-        walker.velocity_bias[0] = args.velocity_bias * min(max((state.t - profile.t0) / 5.0, 0.0), 1.0)
-        res = walker.update(state.t, state.q, state.v, foot_force, tuple(v_cmd))  # plan + QP
-        sim.step(res.tau)                                                       # simulate
-        true = sim.state()
-        series.add(t=state.t, q=true.q, com=walker.cache.com, v_cmd=v_cmd, u_cmd=walker.u_cmd, solved=res.solved,
-                   x_sagittal=walker.x_now[0], x_lateral=walker.x_now[1])
-        for s in walker.steps[n_recorded:]:
-            series.add(step_t=s.t, step_u_cmd=s.u_cmd, step_u_actual=s.u_actual, step_foothold=s.foothold,
-                       step_x_sagittal=s.x_sagittal, step_x_lateral=s.x_lateral,
-                       step_theta_sagittal=model_vector(walker.stepping.sagittal.model(s.stance)),
-                       step_theta_lateral=model_vector(walker.stepping.lateral.model(s.stance)))
-        n_recorded = len(walker.steps)
-        predicted = predicted_world_state(walker)
-        series.add(swing_ref=walker.swing_ref, target_foothold=walker.swing_target, predicted_state=predicted)
-        if viewer is not None:
-            viewer.update(state.t, true.q, com=walker.cache.com, footholds=[s.foothold for s in walker.steps[-8:]],
-                          target_foothold=walker.swing_target, swing_ref=walker.swing_ref,
-                          predicted_state=predicted, contact_forces=contact_arrows(walker.cache, contacts),
-                          external_force=(true.q[:3], sim.applied_external_force))
-        tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
-        height = true.q[2] - sim.config.floor_height(true.q[0], true.q[1])  # above the floor under it
-        if height < FALL_HEIGHT or tilt > FALL_TILT_DEG:
-            fell = True
-            logging.warning("robot fell at t = %.2f s (pelvis %.2f m above the floor, tilt %.0f deg)",
-                            true.t, height, tilt)
-            break
+    with RunGuard() as guard:
+        for _ in tqdm(range(int(round(duration / sim.control_dt))), desc=f"walk {args.controller}/{args.backend}",
+                      leave=False, mininterval=2.0, disable=None):
+            state = sim.measured_state()                                            # observe
+            contacts = sim.contacts()
+            foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in feet.items()}
+            v_cmd = profile(state.t, sim.control_dt)
+            # E4: the bias on the stepping controller's velocity estimate comes in over 5 s of walking
+            walker.velocity_bias[0] = args.velocity_bias * min(max((state.t - profile.t0) / 5.0, 0.0), 1.0)
+            res = walker.update(state.t, state.q, state.v, foot_force, tuple(v_cmd))  # plan + QP
+            sim.step(res.tau)                                                       # simulate
+            true = sim.state()
+            series.add(t=state.t, q=true.q, com=walker.cache.com, v_cmd=v_cmd, u_cmd=walker.u_cmd, solved=res.solved,
+                       x_sagittal=walker.x_now[0], x_lateral=walker.x_now[1])
+            for s in walker.steps[n_recorded:]:
+                series.add(step_t=s.t, step_u_cmd=s.u_cmd, step_u_actual=s.u_actual, step_foothold=s.foothold,
+                           step_x_sagittal=s.x_sagittal, step_x_lateral=s.x_lateral,
+                           step_theta_sagittal=model_vector(walker.stepping.sagittal.model(s.stance)),
+                           step_theta_lateral=model_vector(walker.stepping.lateral.model(s.stance)))
+            n_recorded = len(walker.steps)
+            predicted = predicted_world_state(walker)
+            series.add(swing_ref=walker.swing_ref, target_foothold=walker.swing_target, predicted_state=predicted)
+            if viewer is not None:
+                viewer.update(state.t, true.q, com=walker.cache.com, footholds=[s.foothold for s in walker.steps[-8:]],
+                              target_foothold=walker.swing_target, swing_ref=walker.swing_ref,
+                              predicted_state=predicted, contact_forces=contact_arrows(walker.cache, contacts),
+                              external_force=(true.q[:3], sim.applied_external_force))
+            tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
+            height = true.q[2] - sim.config.floor_height(true.q[0], true.q[1])  # above the floor under it
+            if height < FALL_HEIGHT or tilt > FALL_TILT_DEG:
+                fell = guard.fell = True
+                logging.warning("robot fell at t = %.2f s (pelvis %.2f m above the floor, tilt %.0f deg)",
+                                true.t, height, tilt)
+                break
     wall = clock.elapsed()
     sim_time = float(sim.time)
     plateaus_out = plateau_velocities(walker.steps, profile)
     summary = {
-        "robot": args.robot, "backend": args.backend, "controller": args.controller, "fell": fell,
+        "robot": args.robot, "backend": args.backend, "controller": args.controller, "fell": fell, **guard.fields(),
         "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall,
         "ticks": len(series.columns["t"]), "qp_failures": int(walker.wbc.qp.failures),
         "t_ssp": t_ssp, "z0": z0, "impact_time": args.impact_time, "gain": args.gain,
         "mean_step_duration_s": float(np.mean(np.diff([s.t for s in walker.steps]))) if len(walker.steps) > 1 else None, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
-        "slope_rad": args.slope, "drag": args.drag, "velocity_bias": args.velocity_bias,
+        "slope_rad": args.slope, "drag": args.drag, "push": args.push, "velocity_bias": args.velocity_bias,
+        "plant": None if draw is None else draw.to_dict(), "plant_mass_kg": plant.total_mass,
+        "safeguards": args.safeguards, "learning": walker.stepping.diagnostics(),
         "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,
         "plateaus": plateaus_out,

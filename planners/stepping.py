@@ -452,6 +452,14 @@ class Stepping3D:
         self.sagittal.reset()
         self.lateral.reset()
 
+    def diagnostics(self) -> dict:
+        """Learning counters per axis (samples, accepted and refused updates)."""
+        out = {}
+        for axis, c in (("sagittal", self.sagittal), ("lateral", self.lateral)):
+            out[axis] = {"updates": c.n_updates, "refused": c.n_refused,
+                         "samples": sum(e.n_samples for e in c.estimators)}
+        return out
+
 
 def _pair(value, name: str) -> tuple[float, float]:
     arr = check.array(value, (2,), name)

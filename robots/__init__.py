@@ -10,9 +10,10 @@ from __future__ import annotations
 from .build import Variant, build_model, cache_root
 from .description import RobotDescription
 from .model import RobotModel, pinocchio_from_urdf
+from .randomize import FACTORS, PlantDraw, RandomizationRanges, draw_plant
 
 __all__ = ["load", "known_robots", "RobotModel", "RobotDescription", "Variant", "cache_root",
-           "pinocchio_from_urdf"]
+           "pinocchio_from_urdf", "draw_plant", "PlantDraw", "RandomizationRanges", "FACTORS"]
 
 
 def _load_cassie(variant: Variant) -> RobotModel:
@@ -41,7 +42,7 @@ def known_robots() -> list[str]:
 
 
 def load(name: str, payload_mass: float = 0.0, payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.15),
-         leg_mass_scale: float = 1.0) -> RobotModel:
+         leg_mass_scale: float = 1.0, plant: PlantDraw | None = None) -> RobotModel:
     """Load a robot model (generated files are cached and rebuilt when the source changes).
 
     Args:
@@ -49,7 +50,12 @@ def load(name: str, payload_mass: float = 0.0, payload_offset: tuple[float, floa
         payload_mass: kg of a box fixed on the base, unknown to nothing: all engines get it.
         payload_offset: payload centre in the base frame, m.
         leg_mass_scale: factor on the mass and inertia of the leg links.
+        plant: a randomized plant drawn by :func:`draw_plant` (for this robot's description).
     """
     if name not in _LOADERS:
         raise ValueError(f"unknown robot {name!r}; known robots: {', '.join(known_robots())}")
-    return _LOADERS[name](Variant(float(payload_mass), tuple(payload_offset), float(leg_mass_scale)))
+    try:
+        variant = Variant(float(payload_mass), tuple(float(x) for x in payload_offset), float(leg_mass_scale), plant)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"bad variant of {name!r}: {exc}") from None
+    return _LOADERS[name](variant)

@@ -15,6 +15,7 @@ from . import kinematics
 from .description import RobotDescription
 from .mjcf import to_mjcf
 from .model import RobotModel, add_frames, loop_constraint_models
+from .randomize import PlantDraw
 from .urdf import to_urdf
 
 log = logging.getLogger(__name__)
@@ -28,21 +29,29 @@ class Variant:
         payload_mass: kg of a box fixed on the base (0: none).
         payload_offset: (x, y, z) of the payload centre in the base frame, m.
         leg_mass_scale: factor on the mass and inertia of the robot's leg links (1: none).
+        plant: a randomized plant (:func:`robots.draw_plant`), or None.
     """
 
     payload_mass: float = 0.0
     payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.15)
     leg_mass_scale: float = 1.0
+    plant: PlantDraw | None = None
 
     def apply(self, desc: RobotDescription, leg_patterns: tuple[str, ...]) -> RobotDescription:
-        if self.payload_mass < 0:
-            raise ValueError(f"payload_mass must be >= 0 kg, got {self.payload_mass}")
-        if self.leg_mass_scale <= 0:
-            raise ValueError(f"leg_mass_scale must be > 0, got {self.leg_mass_scale}")
+        if not np.isfinite(self.payload_mass) or self.payload_mass < 0:
+            raise ValueError(f"payload_mass must be a finite number >= 0 kg, got {self.payload_mass}")
+        if not np.isfinite(self.leg_mass_scale) or self.leg_mass_scale <= 0:
+            raise ValueError(f"leg_mass_scale must be a finite number > 0, got {self.leg_mass_scale}")
+        if not np.all(np.isfinite(self.payload_offset)):
+            raise ValueError(f"payload_offset must be finite, got {self.payload_offset}")
+        if self.plant is not None and not isinstance(self.plant, PlantDraw):
+            raise ValueError(f"plant must be a robots.PlantDraw (see robots.draw_plant), got {self.plant!r}")
         if self.payload_mass > 0:
             desc = desc.with_payload(self.payload_mass, np.asarray(self.payload_offset, float))
         if self.leg_mass_scale != 1.0:
             desc = desc.with_scaled_masses(self.leg_mass_scale, leg_patterns)
+        if self.plant is not None:
+            desc = self.plant.apply(desc)
         return desc
 
 
@@ -106,7 +115,7 @@ def build_model(desc: RobotDescription, sources: list[str], variant: Variant, st
     else:
         log.info("generating %s in %s", desc.name, folder)
         with open(mjcf_path, "w") as fh:
-            fh.write(to_mjcf(desc))
+            fh.write(to_mjcf(desc, plant=variant.plant))
         model = pin.buildModelAndConstraintsFromMJCF(mjcf_path)[0]
         add_frames(model, desc)
         tmp = RobotModel(desc.name, desc, mjcf_path, urdf_path, model, [], np.zeros(model.nq))
@@ -125,7 +134,7 @@ def build_model(desc: RobotDescription, sources: list[str], variant: Variant, st
             json.dump({"keyframe": desc.keyframe, "base_pose": desc.base_pose.tolist()}, fh, indent=1)
         os.replace(stand_path + ".tmp", stand_path)
     if not (os.path.isfile(mjcf_path) and os.path.isfile(urdf_path)) or os.path.getmtime(mjcf_path) < os.path.getmtime(stand_path):
-        for path, text in ((mjcf_path, to_mjcf(desc)), (urdf_path, to_urdf(desc))):
+        for path, text in ((mjcf_path, to_mjcf(desc, plant=variant.plant)), (urdf_path, to_urdf(desc))):
             with open(path + ".tmp", "w") as fh:
                 fh.write(text)
             os.replace(path + ".tmp", path)
@@ -134,7 +143,7 @@ def build_model(desc: RobotDescription, sources: list[str], variant: Variant, st
     q_stand = pin.neutral(model)
     q_stand[:7] = desc.base_pose
     rm = RobotModel(desc.name, desc, mjcf_path, urdf_path, model, [], q_stand, cache_dir=folder,
-                    stand_free_joints=list(stand_free_joints))
+                    stand_free_joints=list(stand_free_joints), plant=variant.plant)
     for name, angle in desc.keyframe.items():
         q_stand[rm.joint_q_index(name)] = angle
     rm.loop_constraints = loop_constraint_models(model, desc)

@@ -85,6 +85,7 @@ class Joint:
         damping: viscous damping, N m s/rad.
         armature: reflected rotor inertia, kg m^2.
         stiffness: spring stiffness, N m/rad (0: no spring); rest angle ``spring_ref``.
+        frictionloss: Coulomb (dry) friction torque, N m (0: none).
     """
 
     name: str
@@ -96,6 +97,7 @@ class Joint:
     armature: float = 0.0
     stiffness: float = 0.0
     spring_ref: float = 0.0
+    frictionloss: float = 0.0
 
 
 @dataclass

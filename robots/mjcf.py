@@ -40,19 +40,57 @@ def keyframe_qpos(desc: RobotDescription) -> np.ndarray:
     return np.asarray(q)
 
 
+def limb_of(desc: RobotDescription) -> dict[str, str]:
+    """Body name -> foot (limb) whose subtree of the root holds it; bodies of no limb are left out.
+
+    A limb is a child subtree of the root body that carries contact points of one foot.
+    """
+    top: dict[str, str] = {}
+    for b in desc.bodies:
+        if b.parent is None:
+            continue
+        top[b.name] = b.name if b.parent == desc.root.name else top[b.parent]
+    foot_of_top = {top[c.body]: c.foot for c in desc.contacts if c.body in top}
+    return {name: foot_of_top[t] for name, t in top.items() if t in foot_of_top}
+
+
 def to_mjcf(desc: RobotDescription, timestep: float = 0.0005, floor_tilt: float = 0.0,
-            floor_axis: str = "y") -> str:
+            floor_axis: str = "y", plant=None) -> str:
     """MJCF text of the robot with a floor, motors, loop equalities and a ``stand`` keyframe.
 
     Visual meshes are in group 1 and never collide; collision spheres (group 3) collide with
     the floor only. The floor is tilted by ``floor_tilt`` rad about the world ``floor_axis``.
+
+    ``plant`` (a :class:`robots.randomize.PlantDraw`, optional) sets the engine-level model
+    error: loop-equality ``solref``, contact ``solref``/``solimp``, friction cone and
+    ``impratio``, and leg-leg collisions (each limb's shells and contact spheres collide with
+    the other limbs').
     """
     root = ET.Element("mujoco", model=desc.name)
     ET.SubElement(root, "compiler", angle="radian", autolimits="true", boundmass="1e-6", boundinertia="1e-10")
     # elliptic friction cones with impratio 10: MuJoCo's defaults (pyramidal, 1) let a loaded
     # foot creep sideways at ~0.1 m/s at 60 % of the friction limit
-    ET.SubElement(root, "option", timestep=f"{timestep:g}", integrator="implicitfast", cone="elliptic",
-                  impratio="10")
+    cone = getattr(plant, "cone", None) or "elliptic"
+    impratio = getattr(plant, "impratio", None) or 10.0
+    ET.SubElement(root, "option", timestep=f"{timestep:g}", integrator="implicitfast", cone=cone,
+                  impratio=f"{impratio:g}")
+    contact_soft = {}
+    if plant is not None and plant.contact_solref is not None:
+        contact_soft = {"solref": _fmt(plant.contact_solref),
+                        "solimp": _fmt([plant.contact_solimp0, 0.95, 0.001, 0.5, 2])}
+    loop_solref = LOOP_SOLREF if plant is None or plant.loop_timeconst is None else f"{plant.loop_timeconst:g} 1"
+    # collision bits: 1 = the floor; with self collision, limb i's geoms carry bit 2**(i+1)
+    # and collide with (conaffinity) every other limb's bit
+    limbs = limb_of(desc) if plant is not None and plant.self_collision else {}
+    feet = sorted(set(limbs.values()))
+    limb_bits = {f: 2 << i for i, f in enumerate(feet)}
+
+    def collision_bits(body: str) -> dict[str, str]:
+        foot = limbs.get(body)
+        if foot is None:
+            return {"contype": "1", "conaffinity": "0"}
+        others = sum(bit for f, bit in limb_bits.items() if f != foot)
+        return {"contype": str(1 | limb_bits[foot]), "conaffinity": str(others)}
     default = ET.SubElement(root, "default")
     ET.SubElement(default, "geom", contype="0", conaffinity="0", friction=f"{desc.friction:g} 0.005 0.0001")
     asset = ET.SubElement(root, "asset")
@@ -100,6 +138,8 @@ def to_mjcf(desc: RobotDescription, timestep: float = 0.0005, floor_tilt: float 
                 ja["armature"] = f"{j.armature:g}"
             if j.stiffness:
                 ja.update(stiffness=f"{j.stiffness:g}", springref=f"{j.spring_ref:g}")
+            if j.frictionloss:
+                ja["frictionloss"] = f"{j.frictionloss:g}"
             ET.SubElement(el, "joint", **ja)
         for k, g in enumerate(b.visuals):
             if g.kind == "mesh":
@@ -108,20 +148,19 @@ def to_mjcf(desc: RobotDescription, timestep: float = 0.0005, floor_tilt: float 
                               quat=_fmt(spatial.matrix_to_quat_wxyz(g.placement[:3, :3])), rgba=_fmt(g.rgba))
             else:
                 ET.SubElement(el, "geom", group="1", mass="0", **_geom_attrs(g))
-        for g in b.collisions:  # body shells: collide with the floor only, never with each other
-            ET.SubElement(el, "geom", group="2", mass="0", contype="1", conaffinity="0", condim="3",
-                          **_geom_attrs(g))
+        for g in b.collisions:  # body shells: collide with the floor (and other limbs if asked)
+            ET.SubElement(el, "geom", group="2", mass="0", condim="3", **collision_bits(b.name), **_geom_attrs(g))
     for c in desc.contacts:
         center = c.point + c.radius * c.up
         ET.SubElement(elements[c.body], "geom", name=c.name, type="sphere", size=f"{c.radius:g}",
-                      pos=_fmt(center), group="3", mass="0", contype="1", conaffinity="0", condim="3",
-                      rgba="0.9 0.2 0.2 1")
+                      pos=_fmt(center), group="3", mass="0", condim="3", rgba="0.9 0.2 0.2 1",
+                      **collision_bits(c.body), **contact_soft)
 
     if desc.loops:
         eq = ET.SubElement(root, "equality")
         for lc in desc.loops:
             ET.SubElement(eq, "connect", name=lc.name, body1=lc.body1, body2=lc.body2, anchor=_fmt(lc.point1),
-                          solref=LOOP_SOLREF)
+                          solref=loop_solref)
     if desc.actuators:
         act = ET.SubElement(root, "actuator")
         for a in desc.actuators:

@@ -45,6 +45,8 @@ class RobotModel:
     q_stand: np.ndarray
     cache_dir: str = ""
     stand_free_joints: list[str] = field(default_factory=list)
+    #: the randomized plant this model simulates (a :class:`robots.PlantDraw`), None if nominal
+    plant: object = None
     _data: pin.Data | None = field(default=None, repr=False)
 
     # ---------------------------------------------------------------- names

@@ -75,6 +75,6 @@ def to_urdf(desc: RobotDescription) -> str:
             hi = np.pi if j.upper is None else j.upper
             effort = next((a.joint_limit for a in desc.actuators if a.joint == j.name), 0.0)
             ET.SubElement(je, "limit", lower=_fmt(lo), upper=_fmt(hi), effort=_fmt(effort), velocity="100")
-            ET.SubElement(je, "dynamics", damping=_fmt(j.damping), friction="0")
+            ET.SubElement(je, "dynamics", damping=_fmt(j.damping), friction=_fmt(j.frictionloss))
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

@@ -83,6 +83,8 @@ class WalkingConfig:
     settle_time: float = 0.5
     launch_time: float = 1.0
     launch_offset: float = 0.06  # m: COM outside the stance sole at lift-off (half the orbit's 0.15)
+    # Safeguards of the adaptive laws (planners.Safeguards; Safeguards.off(): the paper's laws).
+    safeguards: planners.Safeguards = field(default_factory=planners.Safeguards)
     wbc: WbcConfig = field(default_factory=walking_wbc_config)
 
     def __post_init__(self) -> None:

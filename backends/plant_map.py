@@ -1,0 +1,299 @@
+"""The map between a user-supplied plant file and the controller's nominal robot model.
+
+A :class:`PlantMap` says which plant body is the floating base, where the controller's base
+frame sits on it, which plant joint measures each controller joint (name, sign, offset),
+which plant actuator drives each actuated controller joint (name, gear), which plant geoms
+are each controller contact point, and which geoms are the floor. It is read from a TOML
+file by :func:`load_plant_map` (format: ``docs/user-plant.md``)::
+
+    base_body = "torso"
+    floor = ["ground"]                       # optional; default: every geom of the world body
+
+    [base_offset]                            # optional; controller base frame in base_body
+    xyz = [0.0, 0.0, 0.0]                    # m
+    rpy = [0.0, 0.0, 0.0]                    # rad, R = Rz(yaw) Ry(pitch) Rx(roll)
+
+    [joints]                                 # q_controller = sign * q_plant + offset
+    "left-knee-op" = { plant = "LeftKnee", sign = -1, offset = 0.0 }
+    "left-roll-op" = "LeftHipRoll"           # shorthand: sign +1, offset 0
+    "left-tarsus-crank-joint" = { plant = "LeftFootCrank", estimate = true }   # set on reset only
+
+    [actuators]                              # plant ctrl = sign * tau_joint / gear
+    "left-knee-op" = { plant = "LeftKneeMotor", gear = 16.0 }
+    "left-roll-op" = "LeftHipRollMotor"      # shorthand: gear read from the plant actuator
+
+    [contacts]
+    "left-toe" = ["LeftToe"]                 # one or more plant geoms
+
+The loader checks the file on its own (types, signs, finite numbers, unknown keys,
+duplicates); the names are checked against the robot and the plant by
+:class:`backends.user_plant.UserPlantBackend`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+__all__ = ["JointMap", "ActuatorMap", "PlantMap", "load_plant_map", "rpy_to_matrix"]
+
+_TOP_KEYS = ("base_body", "base_offset", "floor", "joints", "actuators", "contacts")
+
+
+@dataclass(frozen=True)
+class JointMap:
+    """One controller joint measured by one plant joint: ``q_controller = sign * q_plant + offset``.
+
+    Attributes:
+        plant: plant joint name (a 1-DOF hinge or slide).
+        sign: +1.0 or -1.0 (-1: the plant's axis points the other way).
+        offset: rad (or m), the controller angle at plant angle 0.
+        estimate: passive loop joints only: the plant joint is set on reset and compared by the
+            fit check, but the controller's value is computed from its own loops every tick
+            (use it to pin the assembly branch of a linkage the plant solves differently).
+    """
+
+    plant: str
+    sign: float = 1.0
+    offset: float = 0.0
+    estimate: bool = False
+
+
+@dataclass(frozen=True)
+class ActuatorMap:
+    """The plant actuator driving one actuated controller joint: ``ctrl = sign * tau_joint / gear``.
+
+    Attributes:
+        plant: plant actuator name (a torque motor on the mapped joint).
+        gear: joint torque per unit of ctrl; None: read from the plant (its gear times its gain).
+    """
+
+    plant: str
+    gear: float | None = None
+
+
+@dataclass(frozen=True)
+class PlantMap:
+    """Names and conventions relating a user plant to the controller model (see the module docstring).
+
+    Attributes:
+        base_body: the plant body carrying the floating base (a free joint on it or on a
+            top-level ancestor it is welded to).
+        base_offset_xyz: (3,) position of the controller's base frame in ``base_body``'s frame, m.
+        base_offset_rpy: (3,) its orientation, roll-pitch-yaw, rad.
+        joints: controller joint name -> :class:`JointMap`.
+        actuators: controller actuated joint name -> :class:`ActuatorMap`.
+        contacts: controller contact point name -> plant geom names.
+        floor: plant floor geom names; None: every geom of the world body.
+        source: the file it was read from ("" if built in code).
+    """
+
+    base_body: str
+    joints: dict[str, JointMap]
+    actuators: dict[str, ActuatorMap] = field(default_factory=dict)
+    contacts: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    base_offset_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_offset_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    floor: tuple[str, ...] | None = None
+    source: str = ""
+
+    @property
+    def base_offset(self) -> np.ndarray:
+        """(4, 4) pose of the controller's base frame in the plant's ``base_body`` frame."""
+        t = np.eye(4)
+        t[:3, :3] = rpy_to_matrix(self.base_offset_rpy)
+        t[:3, 3] = self.base_offset_xyz
+        return t
+
+    def with_joint(self, name: str, sign: float | None = None, offset: float | None = None) -> "PlantMap":
+        """A copy with the sign and/or offset of controller joint ``name`` changed."""
+        if name not in self.joints:
+            raise ValueError(f"joint {name!r} is not in the plant map")
+        jm = self.joints[name]
+        new = replace(jm, sign=jm.sign if sign is None else float(sign),
+                      offset=jm.offset if offset is None else float(offset))
+        return replace(self, joints={**self.joints, name: new})
+
+    def to_toml(self) -> str:
+        """The map as TOML text that :func:`load_plant_map` reads back."""
+
+        def s(x: str) -> str:
+            return '"' + x.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+        def f(x: float) -> str:
+            return repr(float(x))
+
+        lines = [f"base_body = {s(self.base_body)}"]
+        if self.floor is not None:
+            lines.append(f"floor = [{', '.join(s(g) for g in self.floor)}]")
+        lines += ["", "[base_offset]", f"xyz = [{', '.join(f(x) for x in self.base_offset_xyz)}]",
+                  f"rpy = [{', '.join(f(x) for x in self.base_offset_rpy)}]", "", "[joints]"]
+        for name, jm in self.joints.items():
+            est = ", estimate = true" if jm.estimate else ""
+            lines.append(f"{s(name)} = {{ plant = {s(jm.plant)}, sign = {int(jm.sign)}, offset = {f(jm.offset)}{est} }}")
+        lines += ["", "[actuators]"]
+        for name, am in self.actuators.items():
+            gear = "" if am.gear is None else f", gear = {f(am.gear)}"
+            lines.append(f"{s(name)} = {{ plant = {s(am.plant)}{gear} }}")
+        lines += ["", "[contacts]"]
+        for name, geoms in self.contacts.items():
+            lines.append(f"{s(name)} = [{', '.join(s(g) for g in geoms)}]")
+        return "\n".join(lines) + "\n"
+
+
+def rpy_to_matrix(rpy) -> np.ndarray:
+    """(3, 3) rotation ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` of ``rpy`` (3,) rad."""
+    r, p, y = (float(a) for a in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+# ------------------------------------------------------------------ loading
+class _Reader:
+    """Validation helpers that prefix every message with the file name."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def error(self, where: str, msg: str) -> ValueError:
+        return ValueError(f"plant map {self.path}: {where}: {msg}")
+
+    def name(self, value, where: str) -> str:
+        if not isinstance(value, str) or not value.strip():
+            raise self.error(where, f"must be a non-empty string, got {value!r}")
+        return value
+
+    def number(self, value, where: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(where, f"must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise self.error(where, f"must be finite, got {value!r}")
+        return float(value)
+
+    def vector3(self, value, where: str) -> tuple[float, float, float]:
+        if not isinstance(value, list) or len(value) != 3:
+            raise self.error(where, f"must be a list of 3 numbers, got {value!r}")
+        return tuple(self.number(v, f"{where}[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
+
+    def names(self, value, where: str) -> tuple[str, ...]:
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list) or not value:
+            raise self.error(where, f"must be a name or a non-empty list of names, got {value!r}")
+        out = tuple(self.name(v, f"{where}[{i}]") for i, v in enumerate(value))
+        dup = sorted({n for n in out if out.count(n) > 1})
+        if dup:
+            raise self.error(where, f"duplicate name(s) {dup}")
+        return out
+
+    def table(self, value, where: str, allowed: tuple[str, ...]) -> dict:
+        if not isinstance(value, dict):
+            raise self.error(where, f"must be a table, got {value!r}")
+        unknown = sorted(set(value) - set(allowed))
+        if unknown:
+            raise self.error(where, f"unknown key(s) {unknown}; allowed: {', '.join(allowed)}")
+        return value
+
+
+def _unique_plant_names(reader: _Reader, entries: dict, section: str) -> None:
+    seen: dict[str, str] = {}
+    for name, entry in entries.items():
+        if entry.plant in seen:
+            raise reader.error(f"[{section}]", f"plant name {entry.plant!r} used for both {seen[entry.plant]!r} "
+                                               f"and {name!r}")
+        seen[entry.plant] = name
+
+
+def load_plant_map(path: str | os.PathLike) -> PlantMap:
+    """Read and validate a plant map TOML file (format in the module docstring).
+
+    Raises:
+        ValueError: missing file, bad TOML, unknown key, wrong type, non-finite number, sign
+            not +-1, gear <= 0, duplicate names; the message names the file and the entry.
+    """
+    path = os.fspath(path)
+    rd = _Reader(path)
+    if not os.path.isfile(path):
+        raise ValueError(f"plant map {path}: no such file")
+    try:
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"plant map {path}: not valid TOML: {exc}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"plant map {path}: cannot read: {exc}") from exc
+    rd.table(raw, "top level", _TOP_KEYS)
+    if "base_body" not in raw:
+        raise rd.error("top level", "missing 'base_body' (the plant's floating base body)")
+    base_body = rd.name(raw["base_body"], "base_body")
+
+    xyz, rpy = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    if "base_offset" in raw:
+        off = rd.table(raw["base_offset"], "[base_offset]", ("xyz", "rpy"))
+        if "xyz" in off:
+            xyz = rd.vector3(off["xyz"], "base_offset.xyz")
+        if "rpy" in off:
+            rpy = rd.vector3(off["rpy"], "base_offset.rpy")
+
+    floor = rd.names(raw["floor"], "floor") if "floor" in raw else None
+
+    joints: dict[str, JointMap] = {}
+    for name, entry in rd.table(raw.get("joints", {}), "[joints]", tuple(raw.get("joints", {}))).items():
+        where = f"joints.{name}"
+        if isinstance(entry, str):
+            joints[name] = JointMap(rd.name(entry, where))
+            continue
+        e = rd.table(entry, where, ("plant", "sign", "offset", "estimate"))
+        if "plant" not in e:
+            raise rd.error(where, "missing 'plant' (the plant joint name)")
+        sign = rd.number(e.get("sign", 1), f"{where}.sign")
+        if sign not in (1.0, -1.0):
+            raise rd.error(f"{where}.sign", f"must be +1 or -1, got {e['sign']!r}")
+        estimate = e.get("estimate", False)
+        if not isinstance(estimate, bool):
+            raise rd.error(f"{where}.estimate", f"must be true or false, got {estimate!r}")
+        joints[name] = JointMap(rd.name(e["plant"], f"{where}.plant"), sign,
+                                rd.number(e.get("offset", 0.0), f"{where}.offset"), estimate)
+    if not joints:
+        raise rd.error("[joints]", "missing or empty: map at least the actuated and spring joints")
+    _unique_plant_names(rd, joints, "joints")
+
+    actuators: dict[str, ActuatorMap] = {}
+    for name, entry in rd.table(raw.get("actuators", {}), "[actuators]", tuple(raw.get("actuators", {}))).items():
+        where = f"actuators.{name}"
+        if isinstance(entry, str):
+            actuators[name] = ActuatorMap(rd.name(entry, where))
+            continue
+        e = rd.table(entry, where, ("plant", "gear"))
+        if "plant" not in e:
+            raise rd.error(where, "missing 'plant' (the plant actuator name)")
+        gear = None
+        if "gear" in e:
+            gear = rd.number(e["gear"], f"{where}.gear")
+            if gear <= 0:
+                raise rd.error(f"{where}.gear", f"must be > 0, got {gear}")
+        actuators[name] = ActuatorMap(rd.name(e["plant"], f"{where}.plant"), gear)
+    _unique_plant_names(rd, actuators, "actuators")
+
+    contacts: dict[str, tuple[str, ...]] = {}
+    owner: dict[str, str] = {}
+    for name, entry in rd.table(raw.get("contacts", {}), "[contacts]", tuple(raw.get("contacts", {}))).items():
+        contacts[name] = rd.names(entry, f"contacts.{name}")
+        for g in contacts[name]:
+            if g in owner:
+                raise rd.error("[contacts]", f"geom {g!r} listed for both {owner[g]!r} and {name!r}")
+            owner[g] = name
+    if floor is not None:
+        clash = sorted(set(floor) & set(owner))
+        if clash:
+            raise rd.error("floor", f"geom(s) {clash} are also robot contact geoms")
+    return PlantMap(base_body=base_body, joints=joints, actuators=actuators, contacts=contacts,
+                    base_offset_xyz=xyz, base_offset_rpy=rpy, floor=floor, source=path)

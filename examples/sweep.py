@@ -1,0 +1,259 @@
+"""Robustness sweep: N plants x stepping controllers x scenarios, each run a walk.py result folder.
+
+    python examples/sweep.py --plants 20 --jobs 2                      # E1 on 20 randomized plants
+    python examples/sweep.py --plants 100 --backend pybullet --jobs 2
+    python examples/sweep.py --plants 10 --each-factor                 # every factor of model error alone
+    python examples/sweep.py --plants 10 --scenarios e1 e2 e5 push --ray auto   # on a Ray cluster
+    python examples/sweep.py --plants 3 --controllers hlip adaptive-state --duration 5 --ray   # Ray on this machine
+
+The controller always runs the nominal model; plant ``k`` is ``robots.draw_plant(k)`` (all
+factors of model error drawn together, moderate ranges; ``--factors`` picks some,
+``--each-factor`` runs each alone). Each run is ``examples/walk.py`` writing
+``DIR/runs/<scenario>-<controller>-<plant>/``; runs already finished are skipped, so a
+sweep resumes where it stopped. The report (``DIR/report.json``, ``DIR/summary.json``,
+``DIR/plot.png``): per controller and scenario (and factor), the fall rate with a 95 %
+Wilson interval, the median and 95th percentile of each run's worst plateau error, the
+share of runs within 0.05 m/s, the plants where an adaptive controller fell and H-LIP did
+not, and the worst plants with the command that replays each one.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # the runs are the parallelism
+    os.environ.setdefault(_var, "1")
+
+import logging  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import TimeSeries, WallClock, finish, nonnegative_float, parser, positive_float, run_dir, write_json  # noqa: E402
+from runner import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
+
+from robots.randomize import FACTORS  # noqa: E402
+
+CONTROLLERS = ("hlip", "adaptive-state", "adaptive-output")
+ERROR_TARGET = 0.05  # m/s
+
+
+def scenario_args(name: str, plateau: float) -> list[str]:
+    """walk.py arguments of a scenario (plateaus of ``plateau`` seconds)."""
+    p = f"{plateau:g}"
+    forward = f"0:0:{p},0.5:0:{p},1.0:0:{p}"
+    if name == "e1":  # the paper's E1 profile: 0 -> 0.5 -> 1.0 m/s forward, then 0.3 m/s sideways
+        return ["--profile", f"{forward},0:0.3:{p}"]
+    if name == "e2":  # unknown 10 kg box on the pelvis
+        return ["--payload", "10", "--profile", forward]
+    if name == "e5":  # 25 N forward drag ramped in over 5 s, stepping in place
+        return ["--drag", "25:0", "--profile", f"0:0:{3 * plateau:g}"]
+    if name == "push":  # 0.2 s pelvis pushes of 40 N forward, sideways and backward while walking at 0.5 m/s
+        t0 = 1.5 + plateau / 2
+        return ["--profile", f"0.5:0:{3 * plateau:g}",
+                "--push", f"40:0:{t0:g}:0.2,0:40:{t0 + plateau:g}:0.2,-40:0:{t0 + 2 * plateau:g}:0.2"]
+    raise ValueError(f"unknown scenario {name!r}; choose from {list(SCENARIOS)}")
+
+
+SCENARIOS = {"e1": "E1 velocity profile", "e2": "E2 10 kg payload", "e5": "E5 25 N forward drag in place",
+             "push": "40 N, 0.2 s pushes while walking at 0.5 m/s"}
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion k / n ((0, 1) for n = 0)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def worst_plateau_error(record: dict) -> float | None:
+    """Largest |error component| (m/s) over the measured plateaus of a run (None: none measured)."""
+    errs = [abs(e) for pl in record.get("plateaus") or [] if pl.get("error") for e in pl["error"] if e is not None]
+    return max(errs) if errs else None
+
+
+def make_specs(args, out: str) -> list[RunSpec]:
+    """The run list: plants x controllers x scenarios (x factors with --each-factor)."""
+    seeds = list(args.plant_seeds) if args.plant_seeds else list(range(args.first_plant, args.first_plant + args.plants))
+    factor_sets = [(f, f) for f in FACTORS] if args.each_factor else [("all" if args.factors == "all" else args.factors,
+                                                                       args.factors)]
+    plants: list[tuple[str, list[str], dict]] = []
+    if args.nominal:
+        plants.append(("nominal", [], {"plant": "nominal", "factor": "none", "plant_seed": None}))
+    for factor_label, factors in factor_sets:
+        for s in seeds:
+            tag = f"plant{s}" if factor_label == "all" else f"plant{s}-{factor_label.replace(',', '+')}"
+            plants.append((tag, ["--plant-seed", str(s), "--plant-factors", factors, "--plant-scale", f"{args.plant_scale:g}"],
+                           {"plant": tag, "factor": factor_label, "plant_seed": s}))
+    specs = []
+    common = ["--robot", args.robot, "--backend", args.backend, "--seed", str(args.seed), "--safeguards", args.safeguards]
+    if args.duration:
+        common += ["--duration", f"{args.duration:g}"]
+    for scenario in args.scenarios:
+        for controller in args.controllers:
+            for tag, plant_args, labels in plants:
+                argv = (*common, "--controller", controller, *scenario_args(scenario, args.plateau), *plant_args)
+                specs.append(RunSpec("walk", argv, os.path.join(out, "runs", f"{scenario}-{controller}-{tag}"),
+                                     {"controller": controller, "scenario": scenario, **labels}))
+    return specs
+
+
+def report(records: list[dict], worst: int = 5) -> list[dict]:
+    """Groups per (controller, scenario, factor) with fall rates and error statistics."""
+    keys = sorted({(r["labels"]["controller"], r["labels"]["scenario"], r["labels"]["factor"]) for r in records},
+                  key=lambda k: (k[1], k[2], CONTROLLERS.index(k[0]) if k[0] in CONTROLLERS else 9, k[0]))
+    by_plant = {(r["labels"]["controller"], r["labels"]["scenario"], r["labels"]["plant"]): r for r in records}
+    groups = []
+    for controller, scenario, factor in keys:
+        rs = sorted([r for r in records if (r["labels"]["controller"], r["labels"]["scenario"], r["labels"]["factor"])
+                     == (controller, scenario, factor)], key=lambda r: r["labels"]["plant"])
+        valid = [r for r in rs if r.get("status") in ("completed", "fell")]
+        fell = [r for r in valid if r.get("fell")]
+        errs = [(worst_plateau_error(r), r) for r in valid if not r.get("fell")]
+        measured = [e for e, _ in errs if e is not None]
+        lo, hi = wilson(len(fell), len(valid))
+        worse = []  # plants where this controller fell and H-LIP did not
+        if controller != "hlip":
+            for r in fell:
+                h = by_plant.get(("hlip", scenario, r["labels"]["plant"]))
+                if h is not None and h.get("status") in ("completed", "fell") and not h.get("fell"):
+                    worse.append(r["labels"]["plant"])
+        ranked = sorted(valid, key=lambda r: (not r.get("fell"), -(r.get("sim_time_s") or 0) if r.get("fell") else
+                                              -(worst_plateau_error(r) or 0.0)))
+        groups.append({
+            "controller": controller, "scenario": scenario, "factor": factor, "runs": len(valid), "falls": len(fell),
+            "errors": len(rs) - len(valid), "fall_rate": len(fell) / len(valid) if valid else None,
+            "fall_rate_ci95": [lo, hi],
+            "plateau_error_median": float(np.median(measured)) if measured else None,
+            "plateau_error_p95": float(np.percentile(measured, 95)) if measured else None,
+            "within_target_fraction": float(np.mean([e <= ERROR_TARGET for e in measured])) if measured else None,
+            "error_target_m_per_s": ERROR_TARGET,
+            "fell_where_hlip_did_not": worse,
+            "qp_failures": int(sum(r.get("qp_failures") or 0 for r in valid)),
+            "worst": [{"plant": r["labels"]["plant"], "fell": bool(r.get("fell")), "sim_time_s": r.get("sim_time_s"),
+                       "worst_plateau_error": worst_plateau_error(r), "replay": r["command"]} for r in ranked[:worst]],
+            "failed_runs": [{"plant": r["labels"]["plant"], "status": r.get("status"), "message": r.get("message"),
+                             "replay": r["command"]} for r in rs if r not in valid],
+        })
+    return groups
+
+
+def plot(series: dict[str, np.ndarray], path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    labels = sorted({k[4:] for k in series if k.startswith("err_")})
+    fig, ax = plt.subplots(1, 1, figsize=(max(6, 1.2 * len(labels) + 2), 5))
+    data = [series[f"err_{lab}"] for lab in labels]
+    if data:
+        ax.boxplot(data, whis=(5, 95), showfliers=True)
+        ax.set_xticks(range(1, len(labels) + 1), [lab.replace("|", "\n") for lab in labels], fontsize=7)
+        for i, d in enumerate(data, start=1):
+            ax.plot(np.full(len(d), i) + np.random.default_rng(i).uniform(-0.15, 0.15, len(d)), d, ".", ms=3, alpha=0.5)
+    ax.axhline(ERROR_TARGET, color="r", ls="--", lw=1, label=f"{ERROR_TARGET} m/s")
+    ax.set_ylabel("worst plateau |error| per run, m/s (runs that did not fall)")
+    ax.set_title("velocity error distributions (whiskers 5-95 %)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = parser("sweep", __doc__.splitlines()[0], default_duration=0.0)
+    p.add_argument("--plants", type=int, default=10, help="number of randomized plants (seeds first..first+N-1)")
+    p.add_argument("--first-plant", type=int, default=0, help="seed of the first plant")
+    p.add_argument("--plant-seeds", type=int, nargs="+", default=None, help="explicit plant seeds (instead of --plants)")
+    p.add_argument("--factors", default="all", help="factors drawn together, 'all' or comma-separated names")
+    p.add_argument("--each-factor", action="store_true", help="run every factor alone (one group per factor)")
+    p.add_argument("--plant-scale", type=nonnegative_float, default=1.0, help="scale of the randomization ranges")
+    p.add_argument("--nominal", action="store_true", help="add the nominal plant")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    p.add_argument("--scenarios", nargs="+", default=["e1"], choices=sorted(SCENARIOS))
+    p.add_argument("--plateau", type=positive_float, default=10.0, help="plateau length of the profiles, s")
+    p.add_argument("--safeguards", default="on", choices=("on", "off"), help="learning safeguards (default on)")
+    p.add_argument("--jobs", type=int, default=None, help="local worker processes (default: CPU count)")
+    p.add_argument("--ray", nargs="?", const="__local_mode__", default=None, metavar="ADDRESS",
+                   help="run on Ray: no ADDRESS = Ray's local mode (a Ray instance on this machine with --jobs CPUs), "
+                        "else a cluster address ('auto', 'ray://host:10001')")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    if args.plants < 1 and not args.plant_seeds and not args.nominal:
+        p.error(f"--plants must be >= 1, got {args.plants}")
+    if args.first_plant < 0 or (args.plant_seeds and min(args.plant_seeds) < 0):
+        p.error("plant seeds must be >= 0")
+    if args.jobs is not None and args.jobs < 1:
+        p.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.viz:
+        p.error("--viz is not available for sweeps (replay one run with its command instead)")
+    if args.factors != "all":
+        bad = [f for f in args.factors.split(",") if f not in FACTORS]
+        if bad:
+            p.error(f"unknown factor(s) {bad}; known: all, {', '.join(FACTORS)}")
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    out = run_dir(args)
+    specs = make_specs(args, out)
+    jobs = args.jobs or os.cpu_count() or 1
+    if args.ray is not None:
+        pool = RayPool(None if args.ray == "__local_mode__" else args.ray, jobs)
+        executor = f"ray-local:{jobs}" if args.ray == "__local_mode__" else f"ray:{args.ray}"
+    else:
+        pool, executor = LocalPool(jobs), f"local-pool:{jobs}"
+    clock = WallClock()
+    status = "completed"
+    try:
+        records = run_all(specs, pool, progress=not args.no_progress)
+    except KeyboardInterrupt as exc:
+        records, status = getattr(exc, "records", []), "interrupted"
+    finally:
+        pool.close()
+    wall = clock.elapsed()
+    groups = report(records)
+    series = TimeSeries()
+    for r in records:
+        e = worst_plateau_error(r)
+        if e is not None and not r.get("fell"):
+            lab = r["labels"]
+            key = f"{lab['controller']}|{lab['scenario']}" + ("" if lab["factor"] in ("all", "none") else f"|{lab['factor']}")
+            series.add(**{f"err_{key}": e})
+    sim_time = float(sum(r.get("sim_time_s") or 0.0 for r in records))
+    rep = {"executor": executor, "backend": args.backend, "runs_planned": len(specs), "runs_done": len(records),
+           "status": status, "groups": groups}
+    write_json(os.path.join(out, "report.json"), rep)
+    summary = {
+        "fell": any(bool(r.get("fell")) for r in records), "status": status, "sim_time_s": sim_time,
+        "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else None,
+        "ticks": int(sum(r.get("ticks") or 0 for r in records)),
+        "qp_failures": int(sum(r.get("qp_failures") or 0 for r in records)),
+        "executor": executor, "runs": len(records), "runs_per_hour": 3600 * len(records) / wall if wall > 0 else None,
+        "report": os.path.join(out, "report.json"),
+    }
+    finish(out, summary, series, plot)
+    print_report(groups)
+    return {**summary, "groups": groups}
+
+
+def print_report(groups: list[dict]) -> None:
+    print(f"\n{'scenario':8s} {'factor':16s} {'controller':16s} {'runs':>4s} {'falls':>5s} {'fall 95% CI':>13s} "
+          f"{'median':>7s} {'p95':>7s} {'<=0.05':>6s}  worse than H-LIP on")
+    for g in groups:
+        ci = f"{g['fall_rate_ci95'][0]:.2f}-{g['fall_rate_ci95'][1]:.2f}"
+        med = "--" if g["plateau_error_median"] is None else f"{g['plateau_error_median']:.3f}"
+        p95 = "--" if g["plateau_error_p95"] is None else f"{g['plateau_error_p95']:.3f}"
+        within = "--" if g["within_target_fraction"] is None else f"{g['within_target_fraction']:.2f}"
+        print(f"{g['scenario']:8s} {g['factor']:16s} {g['controller']:16s} {g['runs']:4d} {g['falls']:5d} {ci:>13s} "
+              f"{med:>7s} {p95:>7s} {within:>6s}  {', '.join(g['fell_where_hlip_did_not']) or '-'}")
+        for w in g["worst"][:2]:
+            if w["fell"] or (w["worst_plateau_error"] or 0) > ERROR_TARGET:
+                print(f"    worst {w['plant']}: {'fell at %.1f s' % w['sim_time_s'] if w['fell'] else 'error %.3f' % w['worst_plateau_error']}"
+                      f"  replay: {w['replay']}")
+
+
+if __name__ == "__main__":
+    main()
