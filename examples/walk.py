@@ -306,7 +306,7 @@ def main(argv: list[str] | None = None) -> dict:
         "mean_step_duration_s": float(np.mean(np.diff([s.t for s in walker.steps]))) if len(walker.steps) > 1 else None, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
         "slope_rad": args.slope, "drag": args.drag, "push": args.push, "velocity_bias": args.velocity_bias,
         "plant": None if draw is None else draw.to_dict(), "plant_mass_kg": plant.total_mass,
-        "safeguards": args.safeguards, "learning": walker.stepping.diagnostics(),
+        "safeguards": args.safeguards, "learning": {**walker.stepping.diagnostics(), "frozen_steps_by_reason": dict(walker.frozen_steps)},
         "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,
         "plateaus": plateaus_out,

@@ -79,19 +79,25 @@ class ParameterEstimator(ABC):
         config: estimator configuration (gains and safeguards).
         validator: optional check of a candidate estimate; an update it rejects is refused.
 
+        projection: optional map of a candidate onto the allowed parameter set, applied
+            before the validity check (parameter projection, :class:`planners.Safeguards`).
+
     Counters: ``n_samples`` (calls to :meth:`update`), ``n_updates`` (accepted),
     ``n_dead_zone`` (skipped in the dead zone), ``n_clipped`` (error clipped),
-    ``n_refused`` (candidate non-finite or rejected by the validator).
+    ``n_projected`` (candidate projected), ``n_refused`` (candidate non-finite or
+    rejected by the validator).
     """
 
     def __init__(self, theta0: np.ndarray, config: EstimatorConfig = EstimatorConfig(),
-                 validator: Optional[ThetaValidator] = None) -> None:
+                 validator: Optional[ThetaValidator] = None,
+                 projection: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> None:
         theta0 = np.array(theta0, dtype=float)
         if theta0.ndim != 2:
             raise ValueError(f"theta0 must be a 2-D array (N, m), got shape {theta0.shape}")
         self._theta0 = check.array(theta0, theta0.shape, "theta0")
         self.config = config
         self.validator = validator
+        self.projection = projection
         n, m = theta0.shape
         self._dead_zone = _per_component(config.dead_zone, m, "dead_zone")
         self._clip = None if config.error_clip is None else _per_component(config.error_clip, m, "error_clip")
@@ -133,6 +139,11 @@ class ParameterEstimator(ABC):
             e = np.clip(e, -self._clip, self._clip)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             candidate, pending = self._propose(phi, e)
+        if self.projection is not None and np.isfinite(candidate).all():
+            projected = self.projection(candidate)
+            if not np.array_equal(projected, candidate):
+                self.n_projected += 1
+            candidate = projected
         if not np.isfinite(candidate).all() or (self.validator is not None and not self.validator(candidate)):
             self.n_refused += 1
             logger.debug("estimator update refused (%d so far); keeping the previous estimate", self.n_refused)
@@ -149,6 +160,7 @@ class ParameterEstimator(ABC):
         self._theta = self._theta0.copy()
         self._last_error: Optional[np.ndarray] = None
         self.n_samples = self.n_updates = self.n_dead_zone = self.n_clipped = self.n_refused = 0
+        self.n_projected = 0
         self._reset_state()
 
     # --- algorithm hooks ----------------------------------------------------------------
@@ -171,8 +183,9 @@ class ProjectionEstimator(ParameterEstimator):
     """
 
     def __init__(self, theta0: np.ndarray, config: EstimatorConfig = EstimatorConfig(),
-                 validator: Optional[ThetaValidator] = None) -> None:
-        super().__init__(theta0, config, validator)
+                 validator: Optional[ThetaValidator] = None,
+                 projection: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> None:
+        super().__init__(theta0, config, validator, projection)
         n = self.shape[0]
         if np.ndim(config.gamma) == 0:
             self.gamma = float(config.gamma) * np.eye(n)
@@ -217,10 +230,11 @@ class RLSEstimator(ParameterEstimator):
 
 
 def make_estimator(theta0: np.ndarray, config: EstimatorConfig = EstimatorConfig(),
-                   validator: Optional[ThetaValidator] = None) -> ParameterEstimator:
+                   validator: Optional[ThetaValidator] = None,
+                   projection: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> ParameterEstimator:
     """The estimator named by ``config.method`` ("projection" or "rls")."""
     cls = {"projection": ProjectionEstimator, "rls": RLSEstimator}[config.method]
-    return cls(theta0, config, validator)
+    return cls(theta0, config, validator, projection)
 
 
 def _per_component(value: Any, m: int, name: str) -> np.ndarray:

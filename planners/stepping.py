@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import ClassVar, NamedTuple, Optional, Sequence
 
 import numpy as np
@@ -29,6 +29,7 @@ import numpy as np
 from . import _validation as check
 from .estimators import EstimatorConfig, ParameterEstimator, make_estimator
 from .hlip import GRAVITY, HLIPModel
+from .safeguards import Safeguards
 from .s2s import (
     DEFAULT_COND_MAX,
     S2SModel,
@@ -90,6 +91,8 @@ class SteppingConfig:
         limits: step-size limits (P1: sagittal, P2: lateral), None for none.
         estimator: estimator method, gain and safeguards (adaptive controllers).
         cond_max: condition number above which a learned matrix counts as singular.
+        safeguards: learning safeguards (default off: the paper's plain laws; the walking
+            controller turns them on).
     """
 
     hlip: HLIPModel
@@ -101,8 +104,11 @@ class SteppingConfig:
     limits: Optional[StepLimits] = field(default_factory=StepLimits)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     cond_max: float = DEFAULT_COND_MAX
+    safeguards: Safeguards = field(default_factory=Safeguards.off)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.safeguards, Safeguards):
+            raise ValueError(f"safeguards must be a planners.Safeguards, got {self.safeguards!r}")
         if not isinstance(self.hlip, HLIPModel):
             raise ValueError(f"hlip must be an HLIPModel, got {self.hlip!r}")
         if self.orbit not in ORBITS:
@@ -159,10 +165,23 @@ class SteppingController(ABC):
         self._gains = [self._gain(nominal)] * self._n_slots
         self._estimators: list[ParameterEstimator] = []
         self._validated: list[Optional[tuple]] = [None] * self._n_slots
+        guard = self.config.safeguards
         if self.adaptive:
             theta0 = nominal.theta(self.with_output)
-            self._estimators = [make_estimator(theta0, self.config.estimator, self._validator(i))
+            est = self.config.estimator
+            clip = guard.error_bounds(self.with_output)
+            if clip is not None and est.error_clip is None:
+                est = replace(est, error_clip=clip)
+            self._estimators = [make_estimator(theta0, est, self._validator(i), guard.projector(theta0))
                                 for i in range(self._n_slots)]
+        # the H-LIP controller of the same axis: the fallback step (safeguards.fallback)
+        self._fallback = (HLIPController(SteppingConfig(self.config.hlip, self.config.orbit, self.config.step_width,
+                                                        self.config.gain, self.config.lqr_Q, self.config.lqr_R,
+                                                        self.config.limits))
+                          if self.adaptive and guard.enabled and guard.fallback and self.config.limits is not None
+                          else None)
+        self.n_fallback = 0
+        self.n_frozen = 0
         self._version = 0
         self._plan_cache: Optional[tuple[float, int, list[LegPlan]]] = None
         self._prev: Optional[tuple[np.ndarray, float, float, int]] = None
@@ -187,13 +206,19 @@ class SteppingController(ABC):
         u = self._command(slot, x, plan)
         limits = self.config.limits
         if limits is not None:
-            u = limits.clip_lateral(u, stance) if self._p2 else limits.clip_sagittal(u)
+            clipped = limits.clip_lateral(u, stance) if self._p2 else limits.clip_sagittal(u)
+            if clipped != u and self._fallback is not None:  # infeasible learned step: H-LIP's if feasible
+                u_h = self._fallback._command(slot, x, self._fallback._plan(v_des)[slot])
+                if (limits.clip_lateral(u_h, stance) if self._p2 else limits.clip_sagittal(u_h)) == u_h:
+                    clipped = u_h
+                    self.n_fallback += 1
+            u = clipped
         self.last_target = plan.x_target
         self.last_step = u
         return u
 
     def on_impact(self, x_pre: np.ndarray, u_cmd: float, u_actual: Optional[float] = None,
-                  stance: Stance | str | None = None) -> None:
+                  stance: Stance | str | None = None, learn: bool = True) -> None:
         """Record a touchdown and learn from the previous step.
 
         Args:
@@ -201,6 +226,8 @@ class SteppingController(ABC):
             u_cmd: step size commanded for this touchdown (the last :meth:`step_size`).
             u_actual: step size actually realised (measured after touchdown); default ``u_cmd``.
             stance: the stance leg of the step that just ended (required for P2).
+            learn: False: the step that just ended was abnormal (slip, QP failure, odd
+                timing: see :class:`planners.Safeguards`); the sample it closes is not used.
         """
         x_pre = check.array(x_pre, (2,), "x_pre")
         u_cmd = check.finite(u_cmd, "u_cmd")
@@ -210,6 +237,8 @@ class SteppingController(ABC):
             x_prev, u_prev, y_prev, prev_slot = self._prev
             if self._p2 and prev_slot == slot:
                 logger.warning("P2 stance did not alternate (%s twice); step not used for learning", stance)
+            elif not learn:
+                self.n_frozen += self.adaptive
             else:
                 phi = np.array([x_prev[0], x_prev[1], u_prev, 1.0])
                 z = np.array([x_pre[0], x_pre[1], y_prev]) if self.with_output else x_pre
@@ -299,6 +328,9 @@ class SteppingController(ABC):
                 gains[slot] = self._gain(m)
                 plans = self._make_plans(models, gains, v_des)
             except (ValueError, np.linalg.LinAlgError):
+                return False
+            nominal = self.config.hlip.model
+            if not self.config.safeguards.gain_is_robust(nominal.A, nominal.B, gains[slot]):
                 return False
             self._validated[slot] = (theta, m, gains[slot], v_des, plans)
             return True
@@ -410,12 +442,13 @@ class Stepping3DConfig:
     gain: str = "deadbeat"
     limits: Optional[StepLimits] = field(default_factory=StepLimits)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    safeguards: Safeguards = field(default_factory=Safeguards.off)
 
     def axis_config(self, orbit: str) -> SteppingConfig:
         """The per-axis configuration (``orbit`` "P1" or "P2")."""
         return SteppingConfig(HLIPModel(self.z0, self.t_ssp, self.t_dsp, self.g), orbit=orbit,
                               step_width=self.step_width, gain=self.gain, limits=self.limits,
-                              estimator=self.estimator)
+                              estimator=self.estimator, safeguards=self.safeguards)
 
 
 class Stepping3D:
@@ -440,13 +473,13 @@ class Stepping3D:
                 self.lateral.step_size(x_lateral, stance, vy))
 
     def on_impact(self, x_sagittal: np.ndarray, x_lateral: np.ndarray, u_cmd: tuple[float, float],
-                  u_actual: Optional[tuple[float, float]], stance: Stance | str) -> None:
+                  u_actual: Optional[tuple[float, float]], stance: Stance | str, learn: bool = True) -> None:
         """Touchdown ending ``stance``: pre-impact states, commanded and actual ``(u_x, u_y)``
-        (``u_actual`` None: as commanded)."""
+        (``u_actual`` None: as commanded); ``learn=False``: an abnormal step, not learned from."""
         ux, uy = _pair(u_cmd, "u_cmd")
         ax, ay = (None, None) if u_actual is None else _pair(u_actual, "u_actual")
-        self.sagittal.on_impact(x_sagittal, ux, ax, stance)
-        self.lateral.on_impact(x_lateral, uy, ay, stance)
+        self.sagittal.on_impact(x_sagittal, ux, ax, stance, learn)
+        self.lateral.on_impact(x_lateral, uy, ay, stance, learn)
 
     def reset(self) -> None:
         self.sagittal.reset()
@@ -457,7 +490,9 @@ class Stepping3D:
         out = {}
         for axis, c in (("sagittal", self.sagittal), ("lateral", self.lateral)):
             out[axis] = {"updates": c.n_updates, "refused": c.n_refused,
-                         "samples": sum(e.n_samples for e in c.estimators)}
+                         "samples": sum(e.n_samples for e in c.estimators),
+                         "projected": sum(e.n_projected for e in c.estimators),
+                         "frozen_steps": c.n_frozen, "fallback_ticks": c.n_fallback}
         return out
 
 

@@ -142,7 +142,8 @@ class WalkingController:
         self.cache = self.wbc.cache
         self.stepping = planners.Stepping3D(cfg.controller, planners.Stepping3DConfig(
             z0=cfg.z0, t_ssp=cfg.t_ssp, step_width=cfg.step_width, limits=cfg.step_limits, gain=cfg.gain,
-            estimator=cfg.estimator or planners.EstimatorConfig(gamma=cfg.gamma, dead_zone=self._dead_zone())))
+            estimator=cfg.estimator or planners.EstimatorConfig(gamma=cfg.gamma, dead_zone=self._dead_zone()),
+            safeguards=cfg.safeguards))
         self.hlip = planners.HLIPModel(cfg.z0, cfg.t_ssp)
         self.trajectories = planners.StepTrajectories(planners.StepTrajectoryConfig(z_max=cfg.z_max, z_neg=cfg.z_neg))
         self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase),
@@ -168,6 +169,10 @@ class WalkingController:
         self._t_start: float | None = None
         self._t_settle: float | None = None
         self._step_planned = False
+        self._step_failures0 = 0
+        self._stance_start = np.zeros(3)
+        #: steps not learned from, by reason (safeguards: "qp_failure", "slip", "timing")
+        self.frozen_steps: dict[str, int] = {}
 
     def _dead_zone(self) -> np.ndarray | float:
         """Dead zone per prediction-error component (state tracking only, see WalkingConfig)."""
@@ -237,6 +242,8 @@ class WalkingController:
         rz = self.rz
         self.swing_start = (rz.T @ (pw - ps))[:2]
         self.com_z_start = float(self.cache.com[2] - ps[2])
+        self._stance_start = ps.copy()
+        self._step_failures0 = self.wbc.qp.failures
 
     # ------------------------------------------------------------------ tick
     def s2s_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -285,16 +292,25 @@ class WalkingController:
         t_step = t - self.clock.step_start
         ended = self.clock.update(t, impact)
         if ended is not None:
+            expected = self.impact_timer.value
             if cfg.impact_time == "measured":
                 self.impact_timer.update(t_step)
             old = self.cache.placement(self.sole[ended.value]).translation.copy()
             new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
             u_act = (self.rz.T @ (new - old))[:2]
+            # safeguards: was this a clean step of the S2S map?
+            clean, reason = cfg.safeguards.step_is_clean(
+                qp_failures=self.wbc.qp.failures - self._step_failures0,
+                slip=float(np.linalg.norm((old - self._stance_start)[:2])),
+                timing_error=abs(t_step - expected) / cfg.t_ssp if impact else float("inf"),
+                step_index=len(self.steps) + 1)
+            if not clean:
+                self.frozen_steps[reason] = self.frozen_steps.get(reason, 0) + 1
             # Learn on the S2S state the step was planned on (the predicted end-of-step state
             # of the last re-plan), so that the learned map is the one the controller inverts.
             if cfg.learn_on_predicted_state:
                 x_sag, x_lat = self.x_plan
-            self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended)
+            self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended, learn=clean)
             self.steps.append(StepRecord(t, ended.value, x_sag.copy(), x_lat.copy(), self.u_cmd.copy(), u_act, new))
             self._set_stance(self.clock.stance)
             self._start_step(t)

@@ -1,0 +1,86 @@
+"""examples/sweep.py: plants x controllers on a local pool and on Ray, resumable, one report."""
+
+import json
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
+import runner  # noqa: E402
+import sweep  # noqa: E402
+
+SHORT = ["--plants", "3", "--controllers", "hlip", "adaptive-state", "--duration", "2.2", "--no-progress"]
+
+
+def groups_without_paths(report):
+    return [{k: v for k, v in g.items()} for g in report["groups"]]
+
+
+def read_report(out):
+    with open(os.path.join(out, "report.json")) as fh:
+        return json.load(fh)
+
+
+def test_short_sweep_on_the_local_pool_resumes_and_reports(tmp_path):
+    out = str(tmp_path / "pool")
+    summary = sweep.main([*SHORT, "--jobs", "2", "--out", out])
+    rep = read_report(out)
+    assert rep["runs_done"] == rep["runs_planned"] == 6
+    groups = {(g["controller"], g["scenario"]): g for g in rep["groups"]}
+    assert set(groups) == {("hlip", "e1"), ("adaptive-state", "e1")}
+    for g in groups.values():
+        assert g["runs"] == 3 and g["errors"] == 0 and 0 <= g["falls"] <= 3
+        lo, hi = g["fall_rate_ci95"]
+        assert 0.0 <= lo <= g["fall_rate"] <= hi <= 1.0
+    runs = sorted(os.listdir(os.path.join(out, "runs")))
+    assert runs[0] == "e1-adaptive-state-plant0" and len(runs) == 6
+    for r in runs:  # every run is a normal result folder
+        for f in ("summary.json", "timeseries.npz", "plot.png"):
+            assert os.path.isfile(os.path.join(out, "runs", r, f))
+        with open(os.path.join(out, "runs", r, "summary.json")) as fh:
+            s = json.load(fh)
+        assert s["plant"]["seed"] in (0, 1, 2) and s["status"] in ("completed", "fell")
+    for f in ("summary.json", "plot.png"):
+        assert os.path.isfile(os.path.join(out, f))
+    assert summary["runs"] == 6
+    # resumable: a second call finds every run finished and reproduces the report
+    mtime = os.path.getmtime(os.path.join(out, "runs", runs[0], "summary.json"))
+    sweep.main([*SHORT, "--jobs", "2", "--out", out])
+    assert os.path.getmtime(os.path.join(out, "runs", runs[0], "summary.json")) == mtime
+    assert read_report(out)["groups"] == rep["groups"]
+    # a run interrupted earlier (status interrupted) is run again
+    path = os.path.join(out, "runs", runs[0], "summary.json")
+    with open(path) as fh:
+        s = json.load(fh)
+    s["status"] = "interrupted"
+    with open(path, "w") as fh:
+        json.dump(s, fh)
+    assert runner.finished_summary(os.path.dirname(path)) is None
+
+
+@pytest.mark.slow
+def test_pool_and_ray_give_the_same_groups(tmp_path):
+    pytest.importorskip("ray")
+    pool, ray = str(tmp_path / "pool"), str(tmp_path / "ray")
+    sweep.main([*SHORT, "--jobs", "2", "--out", pool])
+    sweep.main([*SHORT, "--jobs", "2", "--ray", "--out", ray])
+    a, b = read_report(pool), read_report(ray)
+    assert a["executor"] == "local-pool:2" and b["executor"] == "ray-local:2"
+    assert a["groups"] == b["groups"]
+
+
+def test_bad_sweep_arguments_are_refused(tmp_path, capsys):
+    for bad, msg in ((["--plants", "0"], "--plants"), (["--factors", "mass,wind"], "unknown factor"),
+                     (["--jobs", "0"], "--jobs"), (["--controllers", "pid"], "invalid choice")):
+        with pytest.raises(SystemExit):
+            sweep.main([*bad, "--out", str(tmp_path / "x")])
+        assert msg in capsys.readouterr().err
+
+
+def test_report_statistics():
+    assert sweep.wilson(0, 10)[0] == 0.0 and 0.25 < sweep.wilson(0, 10)[1] < 0.35
+    lo, hi = sweep.wilson(5, 10)
+    assert lo < 0.5 < hi
+    rec = {"plateaus": [{"error": [0.01, -0.07]}, {"error": None}, {"error": [0.02, 0.0]}]}
+    assert sweep.worst_plateau_error(rec) == pytest.approx(0.07)
