@@ -99,6 +99,25 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                    help="factors of model error drawn, 'all' or comma-separated names (default %(default)s)")
     g.add_argument("--plant-scale", type=nonnegative_float, default=1.0,
                    help="scale of the randomization ranges (1: the moderate ranges)")
+    g.add_argument("--plant", default=None, metavar="FILE",
+                   help="simulate your own plant file of the robot (MJCF, MuJoCo; docs/user-plant.md)")
+    g.add_argument("--plant-map", default=None, metavar="MAP", help="map TOML relating --plant to the robot model")
+
+
+def plant_options(args: argparse.Namespace, p: argparse.ArgumentParser) -> dict:
+    """``backends.make`` keyword arguments of ``--plant/--plant-map`` (checked here, before any work)."""
+    if args.plant is None and args.plant_map is None:
+        return {}
+    if args.plant is None or args.plant_map is None:
+        p.error("--plant and --plant-map go together (the plant file and its map TOML)")
+    for opt, path in (("--plant", args.plant), ("--plant-map", args.plant_map)):
+        if not os.path.isfile(path):
+            p.error(f"{opt} {path!r}: no such file")
+    if args.backend != "mujoco":
+        p.error(f"--plant needs --backend mujoco (a user plant file in {args.backend} is not supported yet)")
+    if getattr(args, "plant_seed", None) is not None:
+        p.error("--plant and --plant-seed exclude each other (your plant file, or a randomized one)")
+    return {"plant": args.plant, "plant_map": args.plant_map}
 
 
 def plant_draw(args: argparse.Namespace, p: argparse.ArgumentParser, robot_desc=None):

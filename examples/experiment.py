@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import walk  # noqa: E402
-from common import TimeSeries, WallClock, finish, parser, run_dir  # noqa: E402
+from common import TimeSeries, WallClock, add_plant_arguments, finish, parser, plant_draw, plant_options, run_dir  # noqa: E402
 
 import planners  # noqa: E402
 
@@ -137,7 +137,10 @@ def main(argv: list[str] | None = None) -> dict:
                    help="E5 drag forces, N (lateral runs up to 50 N)")
     p.add_argument("--gammas", nargs="+", type=float, default=[0.05, 0.2, 0.5, 1.0], help="E7 adaptation gains")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (no --viz then)")
+    add_plant_arguments(p)
     args = p.parse_args(argv)
+    plant_draw(args, p)  # checked here; each run draws it again from the same seed
+    plant_options(args, p)
     if args.jobs < 1:
         p.error(f"--jobs must be >= 1, got {args.jobs}")
     if args.viz and args.jobs > 1:
@@ -147,6 +150,11 @@ def main(argv: list[str] | None = None) -> dict:
     out = run_dir(args)
     runs = experiment_runs(args.experiment, tuple(args.controllers), args.forces, args.gammas)
     common = ["--robot", args.robot, "--backend", args.backend, "--seed", str(args.seed)]
+    if args.plant_seed is not None:
+        common += ["--plant-seed", str(args.plant_seed), "--plant-factors", args.plant_factors,
+                   "--plant-scale", f"{args.plant_scale:g}"]
+    if args.plant:
+        common += ["--plant", args.plant, "--plant-map", args.plant_map]
     if args.duration:
         common += ["--duration", str(args.duration)]
     if args.viz:

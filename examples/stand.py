@@ -18,7 +18,8 @@ from tqdm import tqdm
 
 import backends
 import robots
-from common import TimeSeries, WallClock, contact_arrows, finish, parser, run_dir
+from common import (TimeSeries, WallClock, add_plant_arguments, contact_arrows, finish, parser, plant_draw,
+                    plant_options, run_dir)
 from wbc import WholeBodyController
 
 FALL_HEIGHT_FRACTION = 0.7  # pelvis below 70 % of its standing height: fallen
@@ -74,7 +75,10 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--push-for", type=float, default=0.5, help="push duration, s")
     p.add_argument("--dip", type=float, default=0.0, help="lower the COM by this much and raise it back, m")
     p.add_argument("--dip-at", type=float, default=1.0, help="start of the COM dip, s")
+    add_plant_arguments(p)
     args = p.parse_args(argv)
+    draw = plant_draw(args, p)
+    user_plant = plant_options(args, p)
     if args.push < 0 or args.push_for <= 0:
         p.error(f"--push must be >= 0 and --push-for > 0, got {args.push} and {args.push_for}")
     if not 0 <= args.dip < 0.4:
@@ -83,8 +87,8 @@ def main(argv: list[str] | None = None) -> dict:
     out = run_dir(args)
     np.random.seed(args.seed)
 
-    robot = robots.load(args.robot)
-    sim = backends.make(args.backend, robot)
+    robot = robots.load(args.robot)  # the controller's model
+    sim = backends.make(args.backend, robots.load(args.robot, plant=draw) if draw else robot, **user_plant)
     ctrl = WholeBodyController(robot)
     q0 = ctrl.equilibrium_configuration(robot.q_stand)  # springs loaded as at rest
     sim.reset(q0)

@@ -86,7 +86,10 @@ def make_specs(args, out: str) -> list[RunSpec]:
     plants: list[tuple[str, list[str], dict]] = []
     if args.nominal:
         plants.append(("nominal", [], {"plant": "nominal", "factor": "none", "plant_seed": None}))
-    for factor_label, factors in factor_sets:
+    if args.plant:
+        plants.append(("user", ["--plant", os.path.abspath(args.plant), "--plant-map", os.path.abspath(args.plant_map)],
+                       {"plant": "user:" + os.path.basename(args.plant), "factor": "user-plant", "plant_seed": None}))
+    for factor_label, factors in factor_sets if args.plants > 0 or args.plant_seeds else []:
         for s in seeds:
             tag = f"plant{s}" if factor_label == "all" else f"plant{s}-{factor_label.replace(',', '+')}"
             plants.append((tag, ["--plant-seed", str(s), "--plant-factors", factors, "--plant-scale", f"{args.plant_scale:g}"],
@@ -174,6 +177,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--each-factor", action="store_true", help="run every factor alone (one group per factor)")
     p.add_argument("--plant-scale", type=nonnegative_float, default=1.0, help="scale of the randomization ranges")
     p.add_argument("--nominal", action="store_true", help="add the nominal plant")
+    p.add_argument("--plant", default=None, metavar="FILE", help="add your own plant file (MJCF; with --plant-map)")
+    p.add_argument("--plant-map", default=None, metavar="MAP", help="map TOML of --plant (docs/user-plant.md)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     p.add_argument("--scenarios", nargs="+", default=["e1"], choices=sorted(SCENARIOS))
     p.add_argument("--plateau", type=positive_float, default=10.0, help="plateau length of the profiles, s")
@@ -184,8 +189,15 @@ def main(argv: list[str] | None = None) -> dict:
                         "else a cluster address ('auto', 'ray://host:10001')")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
-    if args.plants < 1 and not args.plant_seeds and not args.nominal:
-        p.error(f"--plants must be >= 1, got {args.plants}")
+    if args.plants < 0 or (args.plants == 0 and not (args.plant_seeds or args.nominal or args.plant)):
+        p.error(f"--plants must be >= 1 (or 0 with --nominal or --plant), got {args.plants}")
+    if (args.plant is None) != (args.plant_map is None):
+        p.error("--plant and --plant-map go together")
+    for opt, path in (("--plant", args.plant), ("--plant-map", args.plant_map)):
+        if path is not None and not os.path.isfile(path):
+            p.error(f"{opt} {path!r}: no such file")
+    if args.plant and args.backend != "mujoco":
+        p.error("--plant needs --backend mujoco")
     if args.first_plant < 0 or (args.plant_seeds and min(args.plant_seeds) < 0):
         p.error("plant seeds must be >= 0")
     if args.jobs is not None and args.jobs < 1:

@@ -22,7 +22,7 @@ import backends
 import planners
 import robots
 from common import (RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, finish, finite_float,
-                    nonnegative_float, parser, plant_draw, positive_float, run_dir)
+                    nonnegative_float, parser, plant_draw, plant_options, positive_float, run_dir)
 from wbc.walking import WalkingConfig, WalkingController
 
 FALL_HEIGHT = 0.55  # m: pelvis below this has fallen
@@ -238,12 +238,15 @@ def main(argv: list[str] | None = None) -> dict:
     except ValueError as err:
         p.error(str(err))
     draw = plant_draw(args, p)
+    user_plant = plant_options(args, p)
+    if user_plant and (args.payload or args.leg_scale != 1.0):
+        p.error("--payload and --leg-scale change stepwise's generated plant; with --plant edit your file instead")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = run_dir(args)
 
     plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale, plant=draw)
     nominal = robots.load(args.robot)  # the controller's model: disturbances are unknown to it
-    sim = backends.make(args.backend, plant, slope=args.slope)
+    sim = backends.make(args.backend, plant, slope=args.slope, **user_plant)
     walker = WalkingController(nominal, cfg)
     sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
     sim.set_external_force(pelvis_force(drag, pushes, cfg.settle_time + cfg.launch_time))
@@ -305,7 +308,8 @@ def main(argv: list[str] | None = None) -> dict:
         "t_ssp": t_ssp, "z0": z0, "impact_time": args.impact_time, "gain": args.gain,
         "mean_step_duration_s": float(np.mean(np.diff([s.t for s in walker.steps]))) if len(walker.steps) > 1 else None, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
         "slope_rad": args.slope, "drag": args.drag, "push": args.push, "velocity_bias": args.velocity_bias,
-        "plant": None if draw is None else draw.to_dict(), "plant_mass_kg": plant.total_mass,
+        "plant": None if draw is None else draw.to_dict(), "plant_file": args.plant, "plant_map": args.plant_map,
+        "plant_mass_kg": plant.total_mass if not user_plant else None,
         "safeguards": args.safeguards, "learning": {**walker.stepping.diagnostics(), "frozen_steps_by_reason": dict(walker.frozen_steps)},
         "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,

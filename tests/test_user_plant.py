@@ -388,3 +388,22 @@ def test_wbc_stands_on_the_user_plant(cassie, sim):
         worst_dz = max(worst_dz, abs(s.q[2] - z0))
     assert worst_dz < 0.02
     sim.reset()
+
+
+def test_walk_example_runs_on_the_user_plant(files, tmp_path):
+    """`examples/walk.py --plant FILE --plant-map MAP`: the controller walks the user's plant."""
+    import json
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
+    import walk
+
+    xml, toml = files
+    out = tmp_path / "walk"
+    summary = walk.main(["--plant", xml, "--plant-map", toml, "--profile", "0.3:0:3", "--duration", "3.5",
+                         "--out", str(out)])
+    assert summary["plant_file"] == xml and summary["status"] in ("completed", "fell")
+    assert not summary["fell"] and summary["steps"] >= 6
+    with open(out / "summary.json") as fh:
+        assert json.load(fh)["plant_map"] == toml
