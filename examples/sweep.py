@@ -98,9 +98,9 @@ def make_specs(args, out: str) -> list[RunSpec]:
     common = ["--robot", args.robot, "--backend", args.backend, "--seed", str(args.seed), "--safeguards", args.safeguards]
     if args.duration:
         common += ["--duration", f"{args.duration:g}"]
-    for scenario in args.scenarios:
-        for controller in args.controllers:
-            for tag, plant_args, labels in plants:
+    for scenario in args.scenarios:  # plant by plant, so a partial sweep compares controllers on the same plants
+        for tag, plant_args, labels in plants:
+            for controller in args.controllers:
                 argv = (*common, "--controller", controller, *scenario_args(scenario, args.plateau), *plant_args)
                 specs.append(RunSpec("walk", argv, os.path.join(out, "runs", f"{scenario}-{controller}-{tag}"),
                                      {"controller": controller, "scenario": scenario, **labels}))

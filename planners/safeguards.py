@@ -20,10 +20,15 @@ prevents (``tests/test_planners_safeguards.py``):
    gain, so a learned model whose gain would not walk the model itself is not trusted (a
    learned ``B`` shrunk by a few bad samples gives a deadbeat gain that overcorrects).
 3. **Frozen learning on abnormal steps** (:meth:`Safeguards.step_is_clean`, used by the
-   walking controller): no update from a step with QP failures, a stance-foot slip above
-   ``max_slip`` m, or a touchdown more than ``max_timing_error`` x T away from the expected
+   walking controller): no update from a step with QP failures, a stance-foot slip more than
+   ``max_slip`` m beyond the plant's usual creep (the median of the last steps' stance
+   displacement), or a touchdown more than ``max_timing_error`` x T away from the expected
    impact time (including a step the clock ended at ``tau = 1`` without contact). Those
    samples are not the S2S map, and one of them moves ``Theta`` as much as ten clean ones.
+   A steady creep is not frozen: it is part of the plant's S2S map (on a randomized plant
+   with floor friction 0.5-0.7 the stance sole moves 2-3 cm every step when stepping in
+   place or sideways; an absolute 2 cm threshold froze a third of the steps and left a
+   0.23 m/s error on the sideways plateau).
 4. **H-LIP fallback** (``fallback``): when the learned controller's step lies outside the
    step limits (infeasible: it would be clipped) and the H-LIP step for the same state is
    feasible, the H-LIP step is taken.
@@ -33,8 +38,9 @@ prevents (``tests/test_planners_safeguards.py``):
    learned from, it threw both adaptive laws off the orbit on plant 4 (fall at 5.2 s, while
    H-LIP settled by 3.5 s).
 6. **Bounded prediction error** (``error_clip``): each component of the prediction error is
-   clipped before the update (``(0.05 m, 0.3 m/s)``, above the 95th percentile of the
-   errors of normal steps), so one odd sample moves ``Theta`` by a bounded amount.
+   clipped before the update (``(0.1 m, 0.6 m/s)``, about twice the 95th percentile of the
+   H-LIP prediction errors of normal steps on randomized plants, 0.02-0.07 m and
+   0.2-0.38 m/s), so one odd sample moves ``Theta`` by a bounded amount.
 
 ``Safeguards.off()`` gives the paper's plain laws (``--safeguards off`` on walk.py).
 """
@@ -64,7 +70,8 @@ class Safeguards:
         f_bound: bound of the output model's ``F`` (m).
         rho_max: largest spectral radius of the nominal H-LIP closed loop ``A_H + B_H K``
             under a learned gain ``K``.
-        max_slip: largest horizontal stance-foot displacement over a step for learning, m.
+        max_slip: largest horizontal stance-foot displacement over a step beyond the median
+            of the recent steps' (the usual creep) for learning, m.
         max_timing_error: largest ``|t_impact - expected| / T`` for learning.
         freeze_on_qp_failure: no learning from a step during which a QP failed.
         fallback: take the H-LIP step when the learned one is infeasible and H-LIP's is not.
@@ -86,7 +93,7 @@ class Safeguards:
     freeze_on_qp_failure: bool = True
     fallback: bool = True
     warmup_steps: int = 4
-    error_clip: tuple[float, float] = (0.05, 0.3)
+    error_clip: tuple[float, float] = (0.1, 0.6)
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, (bool, np.bool_)):
@@ -160,7 +167,8 @@ class Safeguards:
 
         Args:
             qp_failures: QP failures during the step.
-            slip: horizontal displacement of the stance foot over the step, m.
+            slip: horizontal displacement of the stance foot over the step beyond the plant's
+                usual creep (the median of the last steps' displacements), m.
             timing_error: ``|t_impact - expected| / T`` (``inf`` for a step ended by the clock).
             step_index: touchdowns since the launch, this one included (None: not counted).
         """

@@ -78,14 +78,14 @@ def test_abnormal_steps_are_not_learned_from():
 
 
 def test_prediction_errors_enter_the_update_clipped():
-    """One wild sample (a 2 m/s velocity glitch) moves an unguarded estimate far; clipped, a little."""
+    """One wild sample (a 4 m/s velocity glitch) moves an unguarded estimate far; clipped, a little."""
     moves = []
     for guard in (OFF, ON):
         ctrl = controller("adaptive-state", guard)
         x = np.array([0.05, 0.3])
         ctrl.on_impact(x, 0.1)
         theta0 = ctrl.estimators[0].theta
-        ctrl.on_impact(SAG.model.next_state(x, 0.1) + [0.0, 2.0], 0.1)
+        ctrl.on_impact(SAG.model.next_state(x, 0.1) + [0.0, 4.0], 0.1)
         moves.append(np.abs(ctrl.estimators[0].theta - theta0).max())
     assert moves[0] > 5 * moves[1] > 0
 

@@ -84,3 +84,20 @@ def test_report_statistics():
     assert lo < 0.5 < hi
     rec = {"plateaus": [{"error": [0.01, -0.07]}, {"error": None}, {"error": [0.02, 0.0]}]}
     assert sweep.worst_plateau_error(rec) == pytest.approx(0.07)
+
+
+def test_report_pairs_adaptive_falls_with_hlip_on_the_same_plant():
+    def rec(controller, plant, fell, err):
+        return {"labels": {"controller": controller, "scenario": "e1", "factor": "all", "plant": plant},
+                "status": "fell" if fell else "completed", "fell": fell, "sim_time_s": 10.0 if fell else 41.5,
+                "qp_failures": 0, "plateaus": [{"error": [err, 0.0]}], "command": f"python examples/walk.py {plant}"}
+
+    records = [rec("hlip", "p0", False, 0.3), rec("hlip", "p1", True, 0.0),
+               rec("adaptive-state", "p0", True, 0.0), rec("adaptive-state", "p1", True, 0.0),
+               rec("adaptive-output", "p0", False, 0.02), rec("adaptive-output", "p1", False, 0.04)]
+    groups = {g["controller"]: g for g in sweep.report(records)}
+    assert groups["adaptive-state"]["fell_where_hlip_did_not"] == ["p0"]
+    assert groups["adaptive-state"]["falls"] == 2 and groups["adaptive-state"]["plateau_error_median"] is None
+    assert groups["adaptive-output"]["within_target_fraction"] == 1.0
+    assert groups["hlip"]["plateau_error_median"] == pytest.approx(0.3)
+    assert groups["adaptive-state"]["worst"][0]["fell"] and "walk.py" in groups["adaptive-state"]["worst"][0]["replay"]

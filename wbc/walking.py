@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -171,8 +172,9 @@ class WalkingController:
         self._step_planned = False
         self._step_failures0 = 0
         self._stance_start = np.zeros(3)
-        #: steps not learned from, by reason (safeguards: "qp_failure", "slip", "timing")
+        #: steps not learned from, by reason (safeguards: "warmup", "qp_failure", "slip", "timing")
         self.frozen_steps: dict[str, int] = {}
+        self._slips: deque = deque(maxlen=10)  # stance displacement of the last steps, m (the usual creep)
 
     def _dead_zone(self) -> np.ndarray | float:
         """Dead zone per prediction-error component (state tracking only, see WalkingConfig)."""
@@ -299,9 +301,12 @@ class WalkingController:
             new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
             u_act = (self.rz.T @ (new - old))[:2]
             # safeguards: was this a clean step of the S2S map?
+            slip = float(np.linalg.norm((old - self._stance_start)[:2]))
+            creep = float(np.median(self._slips)) if self._slips else 0.0
+            self._slips.append(slip)
             clean, reason = cfg.safeguards.step_is_clean(
                 qp_failures=self.wbc.qp.failures - self._step_failures0,
-                slip=float(np.linalg.norm((old - self._stance_start)[:2])),
+                slip=slip - creep,
                 timing_error=abs(t_step - expected) / cfg.t_ssp if impact else float("inf"),
                 step_index=len(self.steps) + 1)
             if not clean:
