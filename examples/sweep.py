@@ -150,12 +150,14 @@ def report(records: list[dict], worst: int = 5) -> list[dict]:
 def plot(series: dict[str, np.ndarray], path: str) -> None:
     import matplotlib.pyplot as plt
 
-    labels = sorted({k[4:] for k in series if k.startswith("err_")})
+    labels = sorted({k[4:] for k in series if k.startswith("err_")} | {k[6:] for k in series if k.startswith("falls_")})
     fig, ax = plt.subplots(1, 1, figsize=(max(6, 1.2 * len(labels) + 2), 5))
-    data = [series[f"err_{lab}"] for lab in labels]
+    data = [series.get(f"err_{lab}", np.zeros(0)) for lab in labels]
     if data:
         ax.boxplot(data, whis=(5, 95), showfliers=True)
-        ax.set_xticks(range(1, len(labels) + 1), [lab.replace("|", "\n") for lab in labels], fontsize=7)
+        falls = [int(series[f"falls_{lab}"].sum()) if f"falls_{lab}" in series else 0 for lab in labels]
+        ax.set_xticks(range(1, len(labels) + 1), [lab.replace("|", "\n") + f"\n{n} fell" for lab, n in zip(labels, falls)],
+                      fontsize=7)
         for i, d in enumerate(data, start=1):
             ax.plot(np.full(len(d), i) + np.random.default_rng(i).uniform(-0.15, 0.15, len(d)), d, ".", ms=3, alpha=0.5)
     ax.axhline(ERROR_TARGET, color="r", ls="--", lw=1, label=f"{ERROR_TARGET} m/s")
@@ -230,9 +232,10 @@ def main(argv: list[str] | None = None) -> dict:
     series = TimeSeries()
     for r in records:
         e = worst_plateau_error(r)
+        lab = r["labels"]
+        key = f"{lab['controller']}|{lab['scenario']}" + ("" if lab["factor"] in ("all", "none") else f"|{lab['factor']}")
+        series.add(**{f"falls_{key}": float(bool(r.get("fell")))})
         if e is not None and not r.get("fell"):
-            lab = r["labels"]
-            key = f"{lab['controller']}|{lab['scenario']}" + ("" if lab["factor"] in ("all", "none") else f"|{lab['factor']}")
             series.add(**{f"err_{key}": e})
     sim_time = float(sum(r.get("sim_time_s") or 0.0 for r in records))
     rep = {"executor": executor, "backend": args.backend, "runs_planned": len(specs), "runs_done": len(records),
