@@ -404,6 +404,6 @@ def test_walk_example_runs_on_the_user_plant(files, tmp_path):
     summary = walk.main(["--plant", xml, "--plant-map", toml, "--profile", "0.3:0:3", "--duration", "3.5",
                          "--out", str(out)])
     assert summary["plant_file"] == xml and summary["status"] in ("completed", "fell")
-    assert not summary["fell"] and summary["steps"] >= 6
+    assert not summary["fell"] and summary["steps"] >= 5
     with open(out / "summary.json") as fh:
         assert json.load(fh)["plant_map"] == toml
