@@ -39,6 +39,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from robots.spatial import rpy_to_matrix  # Rz(yaw) Ry(pitch) Rx(roll)
+
 __all__ = ["JointMap", "ActuatorMap", "PlantMap", "load_plant_map", "rpy_to_matrix"]
 
 _TOP_KEYS = ("base_body", "base_offset", "floor", "joints", "actuators", "contacts")
@@ -143,17 +145,6 @@ class PlantMap:
         for name, geoms in self.contacts.items():
             lines.append(f"{s(name)} = [{', '.join(s(g) for g in geoms)}]")
         return "\n".join(lines) + "\n"
-
-
-def rpy_to_matrix(rpy) -> np.ndarray:
-    """(3, 3) rotation ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` of ``rpy`` (3,) rad."""
-    r, p, y = (float(a) for a in rpy)
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
 
 
 # ------------------------------------------------------------------ loading

@@ -34,9 +34,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import TimeSeries, WallClock, finish, nonnegative_float, parser, positive_float, run_dir, write_json  # noqa: E402
 from runner import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
 
+from planners import CONTROLLER_NAMES as CONTROLLERS  # noqa: E402
 from robots.randomize import FACTORS  # noqa: E402
-
-CONTROLLERS = ("hlip", "adaptive-state", "adaptive-output")
 ERROR_TARGET = 0.05  # m/s
 
 

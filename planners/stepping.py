@@ -175,9 +175,7 @@ class SteppingController(ABC):
             self._estimators = [make_estimator(theta0, est, self._validator(i), guard.projector(theta0))
                                 for i in range(self._n_slots)]
         # the H-LIP controller of the same axis: the fallback step (safeguards.fallback)
-        self._fallback = (HLIPController(SteppingConfig(self.config.hlip, self.config.orbit, self.config.step_width,
-                                                        self.config.gain, self.config.lqr_Q, self.config.lqr_R,
-                                                        self.config.limits))
+        self._fallback = (HLIPController(replace(self.config, safeguards=Safeguards.off()))
                           if self.adaptive and guard.enabled and guard.fallback and self.config.limits is not None
                           else None)
         self.n_fallback = 0
@@ -238,7 +236,8 @@ class SteppingController(ABC):
             if self._p2 and prev_slot == slot:
                 logger.warning("P2 stance did not alternate (%s twice); step not used for learning", stance)
             elif not learn:
-                self.n_frozen += self.adaptive
+                if self.adaptive:
+                    self.n_frozen += 1
             else:
                 phi = np.array([x_prev[0], x_prev[1], u_prev, 1.0])
                 z = np.array([x_pre[0], x_pre[1], y_prev]) if self.with_output else x_pre
@@ -486,7 +485,8 @@ class Stepping3D:
         self.lateral.reset()
 
     def diagnostics(self) -> dict:
-        """Learning counters per axis (samples, accepted and refused updates)."""
+        """Learning counters per axis: samples, accepted, refused and projected updates, steps
+        not learned from (safeguards) and ticks that took the H-LIP fallback step."""
         out = {}
         for axis, c in (("sagittal", self.sagittal), ("lateral", self.lateral)):
             out[axis] = {"updates": c.n_updates, "refused": c.n_refused,
