@@ -108,6 +108,7 @@ def urdf_with_rotors(urdf_path: str, drives: list[tuple[str, float, float]], out
                           ratio, float(inertia_axis))
             _add_rotor(root, rotor, inertia, axis, xyz, rpy)
             rotors.append(rotor)
+    ET.indent(root)  # one element a line: PyBullet's XML reader fails on very long lines (G1: 58 rotors)
     text = ET.tostring(root, encoding="unicode")
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     os.makedirs(out_dir, exist_ok=True)
