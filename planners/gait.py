@@ -30,9 +30,12 @@ class GaitTiming:
     Attributes:
         t_ssp: single support duration ``T_S`` (s), > 0.
         t_dsp: double support duration after each touchdown (s), >= 0.
-        switch_on_time: end the step at ``tau = 1``.
-        switch_on_impact: end the step on a detected impact (early touchdown).
+        switch_on_time: end the step at ``tau = max_phase`` if no impact came first.
+        switch_on_impact: end the step on a detected impact (early or late touchdown).
         min_impact_phase: impacts reported before this phase are ignored (lift-off scuffs).
+        max_phase: the phase at which ``switch_on_time`` ends a step without an impact, >= 1.
+            1 forces the switch at ``T_S``; above 1 late impacts (downhill, a foot landing
+            on a falling COM) end the step when they happen, as on the hardware.
     """
 
     t_ssp: float
@@ -40,6 +43,7 @@ class GaitTiming:
     switch_on_time: bool = True
     switch_on_impact: bool = True
     min_impact_phase: float = 0.5
+    max_phase: float = 1.0
 
     def __post_init__(self) -> None:
         check.positive(self.t_ssp, "t_ssp")
@@ -48,6 +52,8 @@ class GaitTiming:
             raise ValueError("at least one of switch_on_time and switch_on_impact must be True")
         if not 0.0 <= check.finite(self.min_impact_phase, "min_impact_phase") <= 1.0:
             raise ValueError(f"min_impact_phase must be in [0, 1], got {self.min_impact_phase!r}")
+        if not check.finite(self.max_phase, "max_phase") >= 1.0:
+            raise ValueError(f"max_phase must be >= 1, got {self.max_phase!r}")
 
 
 class GaitClock:
@@ -89,7 +95,7 @@ class GaitClock:
         ended: Optional[Stance] = None
         if not self.in_double_support:
             tau = (t - self.step_start) / timing.t_ssp
-            if (timing.switch_on_time and tau >= 1.0) or (
+            if (timing.switch_on_time and tau >= timing.max_phase) or (
                 timing.switch_on_impact and impact and tau >= timing.min_impact_phase
             ):
                 ended = self.stance
@@ -149,17 +155,23 @@ class StepTrajectoryConfig:
         z_max: vertical swing Bezier peak coefficient (m); the curve peaks at about 0.68 z_max.
         z_neg: final swing height (m, < 0 to make sure the foot strikes).
         horizontal_coeffs: ``b_h`` of the horizontal swing blend.
+        descent_acc, descent_speed: past the end of the swing (late impact) the foot keeps
+            going down with this acceleration (m/s^2) up to this speed (m/s).
         com_coeffs: ``b_c`` of the COM height blend.
     """
 
     z_max: float = 0.2
     z_neg: float = -0.01
     horizontal_coeffs: tuple = (0.0, 0.0, 1.0, 1.0, 1.0)
+    descent_acc: float = 5.0
+    descent_speed: float = 0.5
     com_coeffs: tuple = (0.0, 0.0, 0.0, 1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         check.finite(self.z_max, "z_max")
         check.finite(self.z_neg, "z_neg")
+        check.positive(self.descent_acc, "descent_acc")
+        check.positive(self.descent_speed, "descent_speed")
 
     @property
     def vertical_coeffs(self) -> tuple:
@@ -203,8 +215,22 @@ class StepTrajectories:
         return _squeeze(TrajectoryPoint(start + b.pos * delta, b.vel * delta, b.acc * delta))
 
     def swing_vertical(self, tau: float, duration: float) -> TrajectoryPoint:
-        """Swing foot height above the ground (Bezier of :attr:`StepTrajectoryConfig.vertical_coeffs`)."""
-        return _evaluate(self.vertical_curve, tau, duration)
+        """Swing foot height above the ground (Bezier of :attr:`StepTrajectoryConfig.vertical_coeffs`).
+
+        Past ``tau = 1`` (a late impact: no touchdown yet) the foot keeps going down, with an
+        acceleration of ``descent_acc`` up to ``descent_speed``, until the gait ends the step.
+        """
+        point = _evaluate(self.vertical_curve, tau, duration)
+        if tau <= 1.0:
+            return point
+        cfg = self.config
+        dt = (tau - 1.0) * duration
+        t_ramp = cfg.descent_speed / cfg.descent_acc  # time to reach the descent speed
+        if dt < t_ramp:
+            return TrajectoryPoint(point.pos - 0.5 * cfg.descent_acc * dt * dt, -cfg.descent_acc * dt,
+                                   -cfg.descent_acc)
+        drop = 0.5 * cfg.descent_acc * t_ramp * t_ramp + cfg.descent_speed * (dt - t_ramp)
+        return TrajectoryPoint(point.pos - drop, -cfg.descent_speed, 0.0)
 
     def com_height(self, tau: float, z_start: float, z0: float, duration: float) -> TrajectoryPoint:
         """``z^d = (1 - b_c(tau)) z(0+) + b_c(tau) z0`` and its time derivatives."""

@@ -80,10 +80,38 @@ def test_com_height_trajectory():
 
 def test_trajectories_hold_outside_the_step():
     traj = StepTrajectories()
-    late = traj.swing_vertical(1.3, T)
-    assert (late.pos, late.vel, late.acc) == pytest.approx((-0.01, 0.0, 0.0))
+    early = traj.swing_vertical(-0.2, T)
+    assert (early.pos, early.vel, early.acc) == pytest.approx((0.0, 0.0, 0.0))
     early = traj.com_height(-0.2, 0.7, 0.75, T)
     assert (early.pos, early.vel, early.acc) == pytest.approx((0.7, 0.0, 0.0))
+
+
+def test_swing_keeps_descending_past_the_end_of_the_step():
+    """A late touchdown: past tau = 1 the foot goes on down (ramp to the descent speed)."""
+    cfg = StepTrajectoryConfig(descent_acc=5.0, descent_speed=0.5)
+    traj = StepTrajectories(cfg)
+    end = traj.swing_vertical(1.0, T)
+    assert (end.pos, end.vel) == pytest.approx((cfg.z_neg, 0.0))
+    ramp = traj.swing_vertical(1.0 + 0.05 / T, T)  # 0.05 s later: still accelerating
+    assert (ramp.pos, ramp.vel, ramp.acc) == pytest.approx((cfg.z_neg - 0.5 * 5.0 * 0.05**2, -0.25, -5.0))
+    late = traj.swing_vertical(1.0 + 0.2 / T, T)  # 0.2 s later: 0.1 s at full speed
+    assert (late.pos, late.vel, late.acc) == pytest.approx((cfg.z_neg - 0.025 - 0.05, -0.5, 0.0))
+    # the position is the integral of the velocity
+    taus = np.linspace(1.0, 1.0 + 0.3 / T, 3001)
+    pos = np.array([traj.swing_vertical(x, T).pos for x in taus])
+    vel = np.array([traj.swing_vertical(x, T).vel for x in taus])
+    assert np.gradient(pos, taus * T)[5:-5] == pytest.approx(vel[5:-5], abs=1e-3)
+
+
+def test_gait_clock_waits_for_a_late_impact():
+    clock = GaitClock(GaitTiming(T, max_phase=1.5), Stance.LEFT)
+    assert clock.update(0.35) is None  # past T, no touchdown yet: the step goes on
+    assert clock.stance is Stance.LEFT
+    assert clock.update(0.37, impact=True) is Stance.LEFT  # the late touchdown ends it
+    assert clock.stance is Stance.RIGHT and clock.step_start == pytest.approx(0.37)
+    assert clock.update(0.37 + 1.5 * T) is Stance.RIGHT  # no touchdown at all: ends at 1.5 T
+    with pytest.raises(ValueError, match="max_phase"):
+        GaitTiming(T, max_phase=0.9)
 
 
 def test_gait_clock_time_based_switching():

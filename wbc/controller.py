@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from robots import RobotModel
 
@@ -42,6 +43,9 @@ class WbcConfig:
     swing_foot: Gains = field(default_factory=lambda: Gains(400.0, 40.0, 10.0))
     swing_foot_orientation: Gains = field(default_factory=lambda: Gains(200.0, 20.0, (0.05, 1.0, 0.05)))
     posture: Gains = field(default_factory=lambda: Gains(50.0, 10.0, 0.01))
+    # Hip-yaw outputs (the leg joint nearest the base with a vertical axis, one per foot): off
+    # (weight 0) unless a caller sets their references, as the walking controller does.
+    leg_yaw: Gains = field(default_factory=lambda: Gains(200.0, 25.0, 0.0))
     mu: float = 0.8
     contact_min_force: float = 20.0  # N per stance foot: a foot the QP unloads lifts off in the simulator
     contact_kd: float = 0.0
@@ -50,6 +54,33 @@ class WbcConfig:
     spring_kd: float = 120.0  # QP-side damping of spring rates: removes the leg-spring bounce
     rigid_springs: bool = True
     weights: QPWeights = field(default_factory=QPWeights)
+
+
+def leg_yaw_joints(robot: RobotModel, cache: KinematicsCache) -> dict[str, tuple[str, float]]:
+    """foot -> (joint, sign): each leg's yaw joint and the sign of its axis along world z.
+
+    The yaw joint of a leg is the actuated 1-DOF joint nearest the base, on the chain from
+    the base to the foot, whose axis is vertical (``|axis . z| > 0.9``) in the pose of
+    ``cache`` (call it at the standing pose). Turning it by ``dq`` turns the foot relative to
+    the base by ``sign * dq`` about z. Feet without one are left out.
+    """
+    model, data = robot.model, cache.data
+    actuated = set(robot.actuated_joints)
+    body_of = {c.foot: c.body for c in robot.contacts}
+    out: dict[str, tuple[str, float]] = {}
+    for foot in robot.feet:
+        joint = model.frames[model.getFrameId(body_of[foot])].parentJoint
+        found = None
+        while joint > 0:
+            name, jm = model.names[joint], model.joints[joint]
+            if name in actuated and jm.nv == 1:
+                axis = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[3:, jm.idx_v]
+                if abs(axis[2]) > 0.9 * np.linalg.norm(axis) > 0:
+                    found = (name, float(np.sign(axis[2])))
+            joint = model.parents[joint]
+        if found is not None:
+            out[foot] = found
+    return out
 
 
 class WholeBodyController:
@@ -101,8 +132,16 @@ class WholeBodyController:
                                                           cfg.swing_foot_orientation.weight,
                                                           name=f"{f}-swing-orientation")
                                   for f in robot.feet}
+        #: foot -> (yaw joint, axis sign); the ``leg_yaw`` task has one row per entry, in this order
+        self.leg_yaw_joints = leg_yaw_joints(robot, self.cache)
         tasks = [self.com, self.base_orientation, self.posture, *self.swing_position.values(),
                  *self.swing_orientation.values()]
+        self.leg_yaw: JointTask | None = None
+        if self.leg_yaw_joints:
+            self.leg_yaw = JointTask(model, [j for j, _ in self.leg_yaw_joints.values()], cfg.leg_yaw.kp,
+                                     cfg.leg_yaw.kd, cfg.leg_yaw.weight, name="leg-yaw")
+            self.leg_yaw.active = bool(np.any(self.leg_yaw.weight > 0))
+            tasks.append(self.leg_yaw)
         self.qp = TaskSpaceQP(model.nv, robot.actuated_v_indices, robot.torque_limit, tasks,
                               list(self.contacts.values()), constraints, damping=model.damping.copy(),
                               weights=cfg.weights)
@@ -117,6 +156,8 @@ class WholeBodyController:
         fid = self.cache.frame_id(self.robot.base_frame)
         self.base_orientation.set_reference(self.cache.placement(fid).rotation.copy(), np.zeros(3), np.zeros(3))
         self.posture.set_reference(q[self.posture.iq].copy())
+        if self.leg_yaw is not None:
+            self.leg_yaw.set_reference(q[self.leg_yaw.iq].copy())
         self.qp.tau_prev[:] = 0.0
 
     def equilibrium_configuration(self, q: np.ndarray, iterations: int = 6) -> np.ndarray:

@@ -26,6 +26,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 import planners
 from planners import Stance
@@ -41,7 +42,7 @@ def walking_wbc_config() -> WbcConfig:
     """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
     return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0), contact_kd=100.0,
                      swing_foot=Gains(300.0, 35.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
-                     posture=Gains(50.0, 10.0, 0.02))
+                     posture=Gains(50.0, 10.0, 0.02), leg_yaw=Gains(200.0, 25.0, 1.0))
 
 
 @dataclass
@@ -72,6 +73,13 @@ class WalkingConfig:
     s2s_velocity_bias: tuple[float, float] = (0.0, 0.0)
     touchdown_force: float = 20.0
     min_impact_phase: float = 0.5
+    # A step ends at the swing foot's touchdown, early or late (the swing foot keeps going down
+    # past T); without one it ends at this phase (1: the stance switches at T whatever the foot
+    # does, and a late foot is dropped on).
+    max_step_phase: float = 1.5
+    # Origin of the S2S position: "pivot", the point of the stance sole under the zero-torque
+    # ankle (where the ground force acts when the ankle is passive), or "sole", the sole centre.
+    s2s_origin: str = "pivot"
     learn_on_predicted_state: bool = True
     # Past this phase the planned step is held: a target still moving at touchdown is chased
     # with a lag, and the foot lands wider than planned (1: re-plan until touchdown).
@@ -79,6 +87,10 @@ class WalkingConfig:
     # Swing foot orientation: "level" (heading only) or "stance" (parallel to the stance foot,
     # the paper's choice on slopes).
     swing_orientation: str = "level"
+    # Hip-yaw outputs (the paper's stance and swing hip yaw): the stance leg's turns the base to
+    # the heading, the swing leg's turns the swing foot to it; references stay this far (rad)
+    # inside the joint range, so a yaw error never pins a hip at its limit.
+    yaw_limit_margin: float = 0.05
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
     settle_time: float = 0.5
@@ -97,6 +109,10 @@ class WalkingConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.swing_orientation not in ("level", "stance"):
             raise ValueError(f"swing_orientation must be 'level' or 'stance', got {self.swing_orientation!r}")
+        if self.s2s_origin not in ("pivot", "sole"):
+            raise ValueError(f"s2s_origin must be 'pivot' or 'sole', got {self.s2s_origin!r}")
+        if not self.max_step_phase >= 1.0:
+            raise ValueError(f"max_step_phase must be >= 1, got {self.max_step_phase!r}")
         if self.impact_time not in ("nominal", "measured"):
             raise ValueError(f"impact_time must be 'nominal' or 'measured', got {self.impact_time!r}")
         if self.controller not in planners.CONTROLLER_NAMES:
@@ -119,6 +135,11 @@ class StepRecord:
 
 def yaw_of(rot: np.ndarray) -> float:
     return float(np.arctan2(rot[1, 0], rot[0, 0]))
+
+
+def wrap_angle(a: float) -> float:
+    """a (rad) wrapped to [-pi, pi)."""
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
 def rot_z(yaw: float) -> np.ndarray:
@@ -147,7 +168,8 @@ class WalkingController:
             safeguards=cfg.safeguards))
         self.hlip = planners.HLIPModel(cfg.z0, cfg.t_ssp)
         self.trajectories = planners.StepTrajectories(planners.StepTrajectoryConfig(z_max=cfg.z_max, z_neg=cfg.z_neg))
-        self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase),
+        self.clock = planners.GaitClock(planners.GaitTiming(cfg.t_ssp, min_impact_phase=cfg.min_impact_phase,
+                                                                   max_phase=cfg.max_step_phase),
                                         cfg.first_stance)
         self.impact_timer = planners.ImpactTimeEstimator(cfg.t_ssp, t_min=cfg.min_impact_phase * cfg.t_ssp)
         self.sole = {f: self.cache.frame_id(f"{f}-sole") for f in ("left", "right")}
@@ -156,6 +178,14 @@ class WalkingController:
         self._foot_body = {f: self.cache.frame_id(self.wbc.swing_orientation[f].frame) for f in ("left", "right")}
         self.cache.update(robot.q_stand, np.zeros(robot.model.nv))
         self._foot_rot0 = {f: self.cache.placement(i).rotation.copy() for f, i in self._foot_body.items()}
+        self._base = self.cache.frame_id(robot.base_frame)
+        self._pivot_offset = {f: self._pivot(f) if cfg.s2s_origin == "pivot" else np.zeros(3)
+                              for f in ("left", "right")}
+        if self.wbc.leg_yaw is not None:
+            iq = self.wbc.leg_yaw.iq
+            lo, hi = robot.model.lowerPositionLimit[iq], robot.model.upperPositionLimit[iq]
+            margin = np.minimum(cfg.yaw_limit_margin, (hi - lo) / 4)
+            self._yaw_lo, self._yaw_hi = lo + margin, hi - margin
         self.steps: list[StepRecord] = []
         self.u_cmd = np.zeros(2)
         self.x_pre = np.zeros((2, 2))  # predicted pre-impact states (sagittal, lateral)
@@ -229,6 +259,36 @@ class WalkingController:
             joint = model.parents[joint]
         raise ValueError(f"no actuated joint drives foot {foot!r}")
 
+    def _pivot(self, foot: str) -> np.ndarray:
+        """(3,) the stance pivot of ``foot`` in its sole frame (at the standing pose).
+
+        With the stance ankle passive, the ground force of a line foot passes through the ankle
+        axis: the pivot is the point of the contact line under that axis. A foot with an ankle
+        torque, or not a line contact, pivots about its sole centre (zero offset).
+        """
+        points = self.robot.feet[foot]
+        if not self.config.zero_stance_ankle_torque or len(points) != 2:
+            return np.zeros(3)
+        model, data = self.robot.model, self.cache.data
+        joint = model.getJointId(self.robot.actuated_joints[self.ankle_motor[foot]])
+        axis = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[3:, model.joints[joint].idx_v]
+        origin = data.oMi[joint].translation
+        front, back = (self.cache.placement(self.cache.frame_id(c)).translation for c in points)
+        line = front - back
+        a = np.array([line[:2], -axis[:2]]).T  # back + s line = origin + t axis, in the ground plane
+        if abs(np.linalg.det(a)) < 1e-9 * np.linalg.norm(line) * (np.linalg.norm(axis) + 1e-12):
+            return np.zeros(3)
+        s = np.linalg.solve(a, (origin - back)[:2])[0]
+        sole = self.cache.placement(self.sole[foot])
+        offset = sole.rotation.T @ (back + s * line - sole.translation)
+        offset[2] = 0.0
+        return offset
+
+    def pivot_position(self, foot: str) -> np.ndarray:
+        """(3,) world position of the pivot of ``foot`` (see :attr:`WalkingConfig.s2s_origin`)."""
+        sole = self.cache.placement(self.sole[foot])
+        return sole.translation + sole.rotation @ self._pivot_offset[foot]
+
     def _set_stance(self, stance: Stance) -> None:
         self.wbc.set_stance({stance.value})
         mask = np.zeros(self.robot.nu, dtype=bool)
@@ -244,13 +304,36 @@ class WalkingController:
         rz = self.rz
         self.swing_start = (rz.T @ (pw - ps))[:2]
         self.com_z_start = float(self.cache.com[2] - ps[2])
-        self._stance_start = ps.copy()
+        self._stance_start = self.pivot_position(stance.value)
         self._step_failures0 = self.wbc.qp.failures
+
+    def _set_yaw_references(self, stance: Stance) -> None:
+        """Hip-yaw output references: base yaw to the heading (stance leg), swing foot yaw to it.
+
+        Turning a leg's yaw joint by ``dq`` turns its foot relative to the base by
+        ``sign * dq``. The stance foot is fixed, so the stance joint turns the base
+        (``dq = sign (yaw_base - heading)``); the swing joint turns the swing foot
+        (``dq = sign (heading - yaw_foot)``). Each reference is the measured joint angle plus
+        that correction, clipped to the joint range less ``yaw_limit_margin``.
+        """
+        task = self.wbc.leg_yaw
+        if task is None or not task.active:
+            return
+        q = self.cache.q
+        base_yaw = yaw_of(self.cache.placement(self._base).rotation)
+        for k, (foot, (_, sign)) in enumerate(self.wbc.leg_yaw_joints.items()):
+            if foot == stance.value:
+                delta = wrap_angle(base_yaw - self.heading)
+            else:
+                rot = self.cache.placement(self._foot_body[foot]).rotation @ self._foot_rot0[foot].T
+                delta = wrap_angle(self.heading - yaw_of(rot))
+            task.target[k] = q[task.iq[k]] + sign * delta
+        np.clip(task.target, self._yaw_lo, self._yaw_hi, out=task.target)
 
     # ------------------------------------------------------------------ tick
     def s2s_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(sagittal (2,), lateral (2,)) S2S states ``[p, v]`` relative to the stance sole."""
-        ps = self.cache.placement(self.sole[self.clock.stance.value]).translation
+        """(sagittal (2,), lateral (2,)) S2S states ``[p, v]`` relative to the stance pivot."""
+        ps = self.pivot_position(self.clock.stance.value)
         rz = self.rz
         p = rz.T @ (self.cache.com - ps)
         v = rz.T @ self.cache.com_velocity
@@ -297,8 +380,8 @@ class WalkingController:
             expected = self.impact_timer.value
             if cfg.impact_time == "measured":
                 self.impact_timer.update(t_step)
-            old = self.cache.placement(self.sole[ended.value]).translation.copy()
-            new = self.cache.placement(self.sole[ended.other.value]).translation.copy()
+            old = self.pivot_position(ended.value)
+            new = self.pivot_position(ended.other.value)
             u_act = (self.rz.T @ (new - old))[:2]
             # safeguards: was this a clean step of the S2S map?
             slip = float(np.linalg.norm((old - self._stance_start)[:2]))
@@ -323,7 +406,8 @@ class WalkingController:
             x_sag, x_lat = self.s2s_state()
         stance = self.clock.stance
         t_step = t - self.clock.step_start
-        tau = min(t_step / cfg.t_ssp, 1.0)
+        tau_raw = t_step / cfg.t_ssp  # > 1 while a late touchdown is awaited
+        tau = min(tau_raw, 1.0)
         # --- S2S: predicted pre-impact state and step
         self.x_now[:] = (x_sag, x_lat)
         t_impact = self.impact_timer.value
@@ -342,7 +426,7 @@ class WalkingController:
         rz = self.rz
         # the horizontal swing is timed to reach the target at the expected impact
         hor = self.trajectories.swing_horizontal(min(t_step / t_impact, 1.0), self.swing_start, self.u_cmd, t_impact)
-        ver = self.trajectories.swing_vertical(tau, cfg.t_ssp)
+        ver = self.trajectories.swing_vertical(tau_raw, cfg.t_ssp)
         pos = ps + rz @ np.array([hor.pos[0], hor.pos[1], ver.pos])
         vel = rz @ np.array([hor.vel[0], hor.vel[1], ver.vel])
         acc = rz @ np.array([hor.acc[0], hor.acc[1], ver.acc])
@@ -357,6 +441,7 @@ class WalkingController:
         else:
             swing_rot = rz @ swing_rot
         self.wbc.swing_orientation[stance.other.value].set_reference(swing_rot, np.zeros(3), np.zeros(3))
+        self._set_yaw_references(stance)
         com = self.trajectories.com_height(tau, self.com_z_start, cfg.z0, cfg.t_ssp)
         self.wbc.com.set_reference(np.array([0.0, 0.0, ps[2] + com.pos]), np.array([0.0, 0.0, com.vel]),
                                    np.array([0.0, 0.0, com.acc]))
