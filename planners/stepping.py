@@ -20,6 +20,7 @@ lateral axis). Data flow at every touchdown (:meth:`SteppingController.on_impact
 from __future__ import annotations
 
 import logging
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, replace
 from typing import ClassVar, NamedTuple, Optional, Sequence
@@ -300,7 +301,7 @@ class SteppingController(ABC):
 
     def _gain(self, model: S2SModel) -> np.ndarray:
         if self.config.gain == "lqr":
-            return lqr_gain(model.A, model.B, self._Q, self.config.lqr_R)
+            return lqr_gain_2x2(model.A, model.B, self._Q, self.config.lqr_R)
         return deadbeat_gain(model.A, model.B)
 
     def _validator(self, slot: int):
@@ -419,6 +420,91 @@ _CONTROLLERS: dict[str, type[SteppingController]] = {
 }
 CONTROLLER_NAMES = tuple(_CONTROLLERS)
 
+
+
+def lqr_gain_2x2(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float, tol: float = 1e-13,
+                 max_iter: int = 60) -> np.ndarray:
+    """:func:`planners.s2s.lqr_gain` for the 2-state, 1-input S2S pair, in plain floats.
+
+    The Riccati solution ``P`` comes from the structure-preserving doubling iteration
+    (``A_k+1 = A_k W^-1 A_k``, ``G_k+1 = G_k + A_k W^-1 G_k A_k^T``,
+    ``H_k+1 = H_k + A_k^T H_k W^-1 A_k`` with ``W = I + G_k H_k``, ``G_0 = B B^T / R``,
+    ``H_0 = Q``; ``H_k -> P`` quadratically), then ``K = -(R + B^T P B)^-1 B^T P A``. It
+    runs in about 20 us where ``scipy.linalg.solve_discrete_are`` takes 0.3-10 ms (its
+    LAPACK calls on 2x2 matrices, worse with several BLAS threads), and the validity
+    check of every touchdown calls it. Falls back to :func:`lqr_gain` when the iteration
+    does not converge or its Riccati residual is not small.
+
+    Args:
+        A: (2, 2), B: (2,), Q: (2, 2) symmetric positive semi-definite, R: > 0.
+
+    Returns:
+        K (2,).
+    """
+    a00, a01, a10, a11 = np.asarray(A, dtype=float).reshape(4).tolist()
+    b0, b1 = np.asarray(B, dtype=float).reshape(2).tolist()
+    q00, q01, q10, q11 = np.asarray(Q, dtype=float).reshape(4).tolist()
+    r = float(R)
+    if not (r > 0 and all(map(math.isfinite, (a00, a01, a10, a11, b0, b1, q00, q01, q10, q11)))):
+        return lqr_gain(A, B, Q, R)  # its checks raise the error
+    q01 = q10 = 0.5 * (q01 + q10)
+    # A_k, G_k (symmetric), H_k (symmetric)
+    x00, x01, x10, x11 = a00, a01, a10, a11
+    g00, g01, g11 = b0 * b0 / r, b0 * b1 / r, b1 * b1 / r
+    h00, h01, h11 = q00, q01, q11
+    converged = False
+    for _ in range(max_iter):
+        # W = I + G H
+        w00, w01 = 1.0 + g00 * h00 + g01 * h01, g00 * h01 + g01 * h11
+        w10, w11 = g01 * h00 + g11 * h01, 1.0 + g01 * h01 + g11 * h11
+        det = w00 * w11 - w01 * w10
+        if not (abs(det) > 1e-300 and math.isfinite(det)):
+            break
+        i00, i01, i10, i11 = w11 / det, -w01 / det, -w10 / det, w00 / det
+        # V1 = W^-1 A_k, V2 = W^-1 G_k
+        v00, v01 = i00 * x00 + i01 * x10, i00 * x01 + i01 * x11
+        v10, v11 = i10 * x00 + i11 * x10, i10 * x01 + i11 * x11
+        u00, u01 = i00 * g00 + i01 * g01, i00 * g01 + i01 * g11
+        u10, u11 = i10 * g00 + i11 * g01, i10 * g01 + i11 * g11
+        # G += A_k (W^-1 G) A_k^T
+        t00, t01 = x00 * u00 + x01 * u10, x00 * u01 + x01 * u11
+        t10, t11 = x10 * u00 + x11 * u10, x10 * u01 + x11 * u11
+        ng00 = g00 + t00 * x00 + t01 * x01
+        ng01 = g01 + 0.5 * ((t00 * x10 + t01 * x11) + (t10 * x00 + t11 * x01))
+        ng11 = g11 + t10 * x10 + t11 * x11
+        # H += A_k^T H (W^-1 A_k)
+        s00, s01 = h00 * v00 + h01 * v10, h00 * v01 + h01 * v11
+        s10, s11 = h01 * v00 + h11 * v10, h01 * v01 + h11 * v11
+        d00 = x00 * s00 + x10 * s10
+        d01 = 0.5 * ((x00 * s01 + x10 * s11) + (x01 * s00 + x11 * s10))
+        d11 = x01 * s01 + x11 * s11
+        # A_k+1 = A_k W^-1 A_k
+        x00, x01, x10, x11 = (x00 * v00 + x01 * v10, x00 * v01 + x01 * v11,
+                              x10 * v00 + x11 * v10, x10 * v01 + x11 * v11)
+        g00, g01, g11 = ng00, ng01, ng11
+        h00, h01, h11 = h00 + d00, h01 + d01, h11 + d11
+        scale = abs(h00) + abs(h11) + 2.0 * abs(h01)
+        if not math.isfinite(scale):
+            break
+        if abs(d00) + abs(d11) + 2.0 * abs(d01) <= tol * scale:
+            converged = True
+            break
+    if converged:
+        p00, p01, p11 = h00, h01, h11
+        # K = -(B^T P A) / (R + B^T P B)
+        pb0, pb1 = p00 * b0 + p01 * b1, p01 * b0 + p11 * b1
+        den = r + b0 * pb0 + b1 * pb1
+        k = (-(pb0 * a00 + pb1 * a10) / den, -(pb0 * a01 + pb1 * a11) / den)
+        # Riccati residual: P - (A^T P A - A^T P B K' + Q) with the closed loop A + B K
+        c00, c01, c10, c11 = a00 + b0 * k[0], a01 + b0 * k[1], a10 + b1 * k[0], a11 + b1 * k[1]
+        # P = c^T P c + Q + r k k^T  (Joseph form of the DARE)
+        e00 = c00 * (p00 * c00 + p01 * c10) + c10 * (p01 * c00 + p11 * c10) + q00 + r * k[0] * k[0] - p00
+        e01 = c00 * (p00 * c01 + p01 * c11) + c10 * (p01 * c01 + p11 * c11) + q01 + r * k[0] * k[1] - p01
+        e11 = c01 * (p00 * c01 + p01 * c11) + c11 * (p01 * c01 + p11 * c11) + q11 + r * k[1] * k[1] - p11
+        if abs(e00) + abs(e11) + 2.0 * abs(e01) <= 1e-9 * (abs(p00) + abs(p11) + 2.0 * abs(p01)) and \
+                max(abs(c00 + c11), abs(c00 * c11 - c01 * c10)) < 2.0:
+            return np.array(k)
+    return lqr_gain(A, B, Q, R)
 
 def make_stepping_controller(name: str, config: SteppingConfig) -> SteppingController:
     """Build the stepping controller ``name`` (one of :data:`CONTROLLER_NAMES`)."""

@@ -112,3 +112,19 @@ def test_step_limits_applied_and_optional():
     assert ctrl.step_size(np.array([0.0, 5.0]), v_des=0.0) == 1.0
     free = make_stepping_controller("hlip", SteppingConfig(SAG, limits=None))
     assert free.step_size(np.array([0.0, 5.0]), v_des=0.0) > 1.0
+
+
+def test_lqr_gain_2x2_matches_scipy_riccati():
+    """The float doubling iteration of the stepping controllers' LQR gain gives scipy's gain
+    (``planners.lqr_gain``, solve_discrete_are) on H-LIP pairs and on random pairs."""
+    from planners import lqr_gain
+    from planners.stepping import lqr_gain_2x2
+
+    rng = np.random.default_rng(3)
+    pairs = [(SAG.A, SAG.B), (TOY.A, TOY.B), (HLIPModel(0.75, 0.4).A, HLIPModel(0.75, 0.4).B)]
+    pairs += [(rng.normal(size=(2, 2)) * rng.uniform(0.2, 3.0), rng.normal(size=2)) for _ in range(300)]
+    for A, B in pairs:
+        M = rng.normal(size=(2, 2))
+        for Q, R in ((np.eye(2), 10.0), (M @ M.T + 0.01 * np.eye(2), float(rng.uniform(0.1, 20.0)))):
+            K_ref = lqr_gain(A, B, Q, R)
+            np.testing.assert_allclose(lqr_gain_2x2(A, B, Q, R), K_ref, rtol=1e-8, atol=1e-8 * (1 + abs(K_ref).max()))
