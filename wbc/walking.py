@@ -118,6 +118,36 @@ class WalkingConfig:
         if self.controller not in planners.CONTROLLER_NAMES:
             raise ValueError(f"unknown stepping controller {self.controller!r}; "
                              f"choose one of {list(planners.CONTROLLER_NAMES)}")
+        self._check_numbers()
+
+    def _check_numbers(self) -> None:
+        """Every number finite and in its range (a NaN would otherwise surface minutes into a run)."""
+        def number(value) -> bool:
+            return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
+                and bool(np.isfinite(value))
+
+        ranges = {  # name: (lower bound, lower bound included)
+            "z0": (0.0, False), "t_ssp": (0.0, False), "gamma": (0.0, False), "z_max": (0.0, False),
+            "step_width": (0.0, True), "touchdown_force": (0.0, True), "min_impact_phase": (0.0, False),
+            "max_step_phase": (1.0, True), "step_freeze_phase": (0.0, True), "yaw_limit_margin": (0.0, True),
+            "settle_time": (0.0, True), "launch_time": (0.0, True), "z_neg": (None, True), "launch_offset": (None, True),
+        }
+        for name, (low, closed) in ranges.items():
+            value = getattr(self, name)
+            if not number(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+            if low is not None and (value < low or (value == low and not closed)):
+                raise ValueError(f"{name} must be {'>=' if closed else '>'} {low:g}, got {value!r}")
+        if self.min_impact_phase > 1.0:
+            raise ValueError(f"min_impact_phase must be <= 1, got {self.min_impact_phase!r}")
+        for name, nonneg in (("dead_zone", True), ("s2s_velocity_bias", False)):
+            value = getattr(self, name)
+            if len(value) != 2 or not all(number(x) and (x >= 0 or not nonneg) for x in value):
+                raise ValueError(f"{name} must be 2 finite numbers{' >= 0' if nonneg else ''}, got {value!r}")
+        if self.gain not in ("lqr", "deadbeat"):
+            raise ValueError(f"gain must be 'lqr' or 'deadbeat', got {self.gain!r}")
+        if self.first_stance not in ("left", "right"):
+            raise ValueError(f"first_stance must be 'left' or 'right', got {self.first_stance!r}")
 
 
 @dataclass
@@ -181,6 +211,10 @@ class WalkingController:
         self._base = self.cache.frame_id(robot.base_frame)
         self._pivot_offset = {f: self._pivot(f) if cfg.s2s_origin == "pivot" else np.zeros(3)
                               for f in ("left", "right")}
+        # contact points of each foot about its pivot, horizontal, standing pose (m, (k, 2))
+        self._foot_points = {f: np.array([(self.cache.placement(self.cache.frame_id(c)).translation
+                                           - self.pivot_position(f))[:2] for c in robot.feet[f]])
+                             for f in ("left", "right")}
         if self.wbc.leg_yaw is not None:
             iq = self.wbc.leg_yaw.iq
             lo, hi = robot.model.lowerPositionLimit[iq], robot.model.upperPositionLimit[iq]
@@ -193,9 +227,17 @@ class WalkingController:
         self.x_plan = np.zeros((2, 2))  # predicted pre-impact states the current step was planned on
         self.swing_target = np.zeros(3)
         self.swing_ref = np.zeros(3)
+        #: heading (yaw, rad) of the current step's frame: the commanded yaw of the stance foot
         self.heading = 0.0
+        #: commanded base heading (rad): the integral of the yaw-rate command
+        self.base_heading = 0.0
+        #: commanded heading of the swing foot at its touchdown (the next step's frame)
+        self.next_heading = 0.0
+        self.yaw_rate = 0.0  # commanded yaw rate, rad/s
         self.velocity_bias = np.array(cfg.s2s_velocity_bias, dtype=float)  # (2,), may be changed live
-        self.rz = np.eye(3)  # heading rotation, fixed at the launch
+        self.rz = np.eye(3)  # rotation of the current step's frame (yaw ``heading``)
+        self._t_prev: float | None = None
+        self._swing_yaw_start = 0.0
         self._started = False
         self._t_start: float | None = None
         self._t_settle: float | None = None
@@ -222,8 +264,8 @@ class WalkingController:
         cfg = self.config
         self._t_start = t
         base_rot = self.cache.placement(self.cache.frame_id(self.robot.base_frame)).rotation
-        self.heading = yaw_of(base_rot)
-        self.rz = rz = rot_z(self.heading)  # the gait keeps this heading
+        self.heading = self.base_heading = self.next_heading = yaw_of(base_rot)
+        self.rz = rz = rot_z(self.heading)
         stance = Stance.parse(cfg.first_stance)
         ps = rz.T @ self.cache.placement(self.sole[stance.value]).translation
         ground = float(min(self.cache.placement(self.sole[f]).translation[2] for f in ("left", "right")))
@@ -258,6 +300,16 @@ class WalkingController:
                 return actuated.index(name)
             joint = model.parents[joint]
         raise ValueError(f"no actuated joint drives foot {foot!r}")
+
+    @staticmethod
+    def _command(v_des) -> tuple[float, float, float]:
+        """``(v_x, v_y, omega_z)`` from a 2- or 3-element command."""
+        if len(v_des) not in (2, 3):
+            raise ValueError(f"v_des must be (v_x, v_y) or (v_x, v_y, omega_z), got {v_des!r}")
+        cmd = tuple(float(x) for x in v_des) + (0.0,) * (3 - len(v_des))
+        if not all(np.isfinite(cmd)):
+            raise ValueError(f"v_des must be finite, got {v_des!r}")
+        return cmd
 
     def _pivot(self, foot: str) -> np.ndarray:
         """(3,) the stance pivot of ``foot`` in its sole frame (at the standing pose).
@@ -297,24 +349,44 @@ class WalkingController:
         self.wbc.qp.set_zero_torque(mask)
 
     def _start_step(self, t: float) -> None:
-        """Remember where the swing foot and COM start this step (heading frame)."""
+        """Remember where the swing foot and COM start this step (step frame)."""
         stance = self.clock.stance
-        ps = self.cache.placement(self.sole[stance.value]).translation
-        pw = self.cache.placement(self.sole[stance.other.value]).translation
-        rz = self.rz
-        self.swing_start = (rz.T @ (pw - ps))[:2]
-        self.com_z_start = float(self.cache.com[2] - ps[2])
-        self._stance_start = self.pivot_position(stance.value)
+        ps = self.pivot_position(stance.value)
+        pw = self.pivot_position(stance.other.value)
+        self.swing_start = (self.rz.T @ (pw - ps))[:2]
+        self.com_z_start = float(self.cache.com[2] - self.cache.placement(self.sole[stance.value]).translation[2])
+        self._stance_start = ps
         self._step_failures0 = self.wbc.qp.failures
+        self._swing_yaw_start = self._foot_yaw(stance.other.value)
 
-    def _set_yaw_references(self, stance: Stance) -> None:
-        """Hip-yaw output references: base yaw to the heading (stance leg), swing foot yaw to it.
+    def _foot_yaw(self, foot: str) -> float:
+        """Yaw (rad) of ``foot`` relative to its standing orientation."""
+        return yaw_of(self.cache.placement(self._foot_body[foot]).rotation @ self._foot_rot0[foot].T)
+
+    def _clear_stance_foot(self, u_y: float, stance: Stance, turn: float) -> float:
+        """Lateral step ``u_y`` (m) widened so that the swing foot, landing turned by ``turn``
+        (rad) relative to the step frame, keeps ``lateral_min`` from the stance foot.
+
+        Both feet are their contact points about their pivots (standing pose, step frame);
+        every swing point must be on the swing side of every stance point by ``lateral_min``.
+        """
+        sign = stance.lateral_sign  # the side the swing foot lands on
+        rot = rot_z(turn)[:2, :2]
+        stance_y = self._foot_points[stance.value][:, 1]
+        swing_y = (self._foot_points[stance.other.value] @ rot.T)[:, 1]
+        need = self.config.step_limits.lateral_min + max(sign * (stance_y.max() if sign > 0 else stance_y.min())
+                                                          - sign * (swing_y.min() if sign > 0 else swing_y.max()), 0.0)
+        return u_y if sign * u_y >= need else sign * need
+
+    def _set_yaw_references(self, stance: Stance, base_heading: float, swing_heading: float) -> None:
+        """Hip-yaw output references: base yaw to ``base_heading`` (stance leg), swing foot yaw
+        to ``swing_heading`` (swing leg), rad.
 
         Turning a leg's yaw joint by ``dq`` turns its foot relative to the base by
         ``sign * dq``. The stance foot is fixed, so the stance joint turns the base
-        (``dq = sign (yaw_base - heading)``); the swing joint turns the swing foot
-        (``dq = sign (heading - yaw_foot)``). Each reference is the measured joint angle plus
-        that correction, clipped to the joint range less ``yaw_limit_margin``.
+        (``dq = sign (yaw_base - base_heading)``); the swing joint turns the swing foot
+        (``dq = sign (swing_heading - yaw_foot)``). Each reference is the measured joint angle
+        plus that correction, clipped to the joint range less ``yaw_limit_margin``.
         """
         task = self.wbc.leg_yaw
         if task is None or not task.active:
@@ -323,10 +395,9 @@ class WalkingController:
         base_yaw = yaw_of(self.cache.placement(self._base).rotation)
         for k, (foot, (_, sign)) in enumerate(self.wbc.leg_yaw_joints.items()):
             if foot == stance.value:
-                delta = wrap_angle(base_yaw - self.heading)
+                delta = wrap_angle(base_yaw - base_heading)
             else:
-                rot = self.cache.placement(self._foot_body[foot]).rotation @ self._foot_rot0[foot].T
-                delta = wrap_angle(self.heading - yaw_of(rot))
+                delta = wrap_angle(swing_heading - self._foot_yaw(foot))
             task.target[k] = q[task.iq[k]] + sign * delta
         np.clip(task.target, self._yaw_lo, self._yaw_hi, out=task.target)
 
@@ -348,7 +419,8 @@ class WalkingController:
             t: time, s.
             q, v: measured state (nq,), (nv,) (Pinocchio conventions).
             swing_contact_force: foot name -> total normal force on its contact points, N.
-            v_des: commanded (v_x, v_y) in the heading frame, m/s.
+            v_des: commanded ``(v_x, v_y)`` (m/s) or ``(v_x, v_y, omega_z)`` (m/s, rad/s) in the
+                heading frame; the heading of each step is yawed by the commanded turn.
         """
         cfg = self.config
         t0 = time.perf_counter()
@@ -364,12 +436,18 @@ class WalkingController:
             self._begin_launch(t)
         if t - self._t_start < cfg.launch_time:
             return self._launch(t)
+        vx, vy, wz = self._command(v_des)
         if not self._started:
             self.clock.reset(cfg.first_stance, t)
             self._set_stance(self.clock.stance)
             self._start_step(t)
             self.wbc.com.weight[:2] = 0.0
             self._started = True
+            self._t_prev = t
+        # the commanded base heading turns at the commanded rate
+        self.base_heading += wz * (t - self._t_prev)
+        self._t_prev = t
+        self.yaw_rate = wz
         # --- gait: touchdown?
         swing = self.clock.stance.other.value
         impact = swing_contact_force.get(swing, 0.0) > cfg.touchdown_force
@@ -400,6 +478,9 @@ class WalkingController:
                 x_sag, x_lat = self.x_plan
             self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended, learn=clean)
             self.steps.append(StepRecord(t, ended.value, x_sag.copy(), x_lat.copy(), self.u_cmd.copy(), u_act, new))
+            # the new stance foot landed with the commanded heading: the new step's frame
+            self.heading = self.next_heading
+            self.rz = rot_z(self.heading)
             self._set_stance(self.clock.stance)
             self._start_step(t)
             self._step_planned = False
@@ -417,35 +498,45 @@ class WalkingController:
             # Desired steps u* = v T of the S2S orbit, with the step period that is walked: the
             # velocity from foot placement is the step length over the measured duration.
             scale = t_impact / cfg.t_ssp
-            self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance,
-                                                    (v_des[0] * scale, v_des[1] * scale))
+            self.u_cmd[:] = self.stepping.step_size(self.x_pre[0], self.x_pre[1], stance, (vx * scale, vy * scale))
+            # the swing foot lands with the base heading expected at the impact
+            self.next_heading = self.base_heading + wz * max(t_impact - t_step, 0.0)
+            self.u_cmd[1] = self._clear_stance_foot(self.u_cmd[1], stance, wrap_angle(self.next_heading - self.heading))
             self.x_plan[:] = self.x_pre
             self._step_planned = True
         # --- output references
-        ps = self.cache.placement(self.sole[stance.value]).translation
+        swing = stance.other.value
+        sole = self.cache.placement(self.sole[stance.value]).translation
+        ps = self.pivot_position(stance.value)
         rz = self.rz
-        # the horizontal swing is timed to reach the target at the expected impact
-        hor = self.trajectories.swing_horizontal(min(t_step / t_impact, 1.0), self.swing_start, self.u_cmd, t_impact)
+        # the horizontal swing (of the pivot, step frame) is timed to reach the target at the
+        # expected impact; the sole reference is the pivot's less the swing foot's pivot offset
+        s_hor = min(t_step / t_impact, 1.0)
+        hor = self.trajectories.swing_horizontal(s_hor, self.swing_start, self.u_cmd, t_impact)
         ver = self.trajectories.swing_vertical(tau_raw, cfg.t_ssp)
-        pos = ps + rz @ np.array([hor.pos[0], hor.pos[1], ver.pos])
+        offset = self.cache.placement(self.sole[swing]).rotation @ self._pivot_offset[swing]
+        pos = ps + rz @ np.array([hor.pos[0], hor.pos[1], 0.0]) - offset
+        pos[2] = sole[2] + ver.pos
         vel = rz @ np.array([hor.vel[0], hor.vel[1], ver.vel])
         acc = rz @ np.array([hor.acc[0], hor.acc[1], ver.acc])
         self.swing_ref[:] = pos
         self.swing_target[:] = ps + rz @ np.array([self.u_cmd[0], self.u_cmd[1], 0.0])
-        task = self.wbc.swing_position[stance.other.value]
-        task.set_reference(pos, vel, acc)
-        swing_rot = self._foot_rot0[stance.other.value]
+        self.wbc.swing_position[swing].set_reference(pos, vel, acc)
+        # swing foot yaw: from its lift-off yaw to the landing heading (smoothstep over the swing)
+        blend = s_hor * s_hor * (3.0 - 2.0 * s_hor)
+        swing_heading = self._swing_yaw_start + blend * wrap_angle(self.next_heading - self._swing_yaw_start)
+        swing_rot = self._foot_rot0[swing]
         if cfg.swing_orientation == "stance":  # the ground under the stance foot, heading included
             ground = self.cache.placement(self._foot_body[stance.value]).rotation @ self._foot_rot0[stance.value].T
-            swing_rot = ground @ swing_rot
+            swing_rot = rot_z(swing_heading - yaw_of(ground)) @ ground @ swing_rot
         else:
-            swing_rot = rz @ swing_rot
-        self.wbc.swing_orientation[stance.other.value].set_reference(swing_rot, np.zeros(3), np.zeros(3))
-        self._set_yaw_references(stance)
+            swing_rot = rot_z(swing_heading) @ swing_rot
+        self.wbc.swing_orientation[swing].set_reference(swing_rot, np.zeros(3), np.zeros(3))
+        self._set_yaw_references(stance, self.base_heading, swing_heading)
         com = self.trajectories.com_height(tau, self.com_z_start, cfg.z0, cfg.t_ssp)
-        self.wbc.com.set_reference(np.array([0.0, 0.0, ps[2] + com.pos]), np.array([0.0, 0.0, com.vel]),
+        self.wbc.com.set_reference(np.array([0.0, 0.0, sole[2] + com.pos]), np.array([0.0, 0.0, com.vel]),
                                    np.array([0.0, 0.0, com.acc]))
-        self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
+        self.wbc.base_orientation.set_reference(rot_z(self.base_heading), np.array([0.0, 0.0, wz]), np.zeros(3))
         # --- QP
         t1 = time.perf_counter()
         res = self.wbc.qp.solve(self.cache, self.wbc.passive_torque(q, v))
