@@ -120,3 +120,27 @@ def test_bad_inputs(cassie):
     t = FrameOrientationTask("pelvis", 1.0, 1.0)
     with pytest.raises(ValueError, match="rotation"):
         t.set_reference(np.zeros(3))
+
+
+@pytest.mark.parametrize("n_frames", [3, 12])
+def test_frame_set_matches_per_frame_pinocchio(cassie, state, n_frames):
+    """FrameSet (stacked products on data.J / data.dJ for many frames, per-frame calls for
+    few) gives Pinocchio's LWA Jacobians, classical drifts, positions and rotations."""
+    from wbc.kinematics import LWA, PER_FRAME_MAX, FrameSet
+
+    q, v = state
+    cache = KinematicsCache(cassie.model)
+    cache.update(q, v)
+    m, d = cache.model, cache.data
+    ids = list(range(1, m.nframes, max(1, m.nframes // n_frames)))[:n_frames]
+    fs = FrameSet(cache, ids, ids[:2], com=True)
+    assert fs._per_frame == (n_frames <= PER_FRAME_MAX)
+    assert cache.frame_table is not None  # the pip wheel's layout: no per-frame placement reads
+    fs.compute(cache)
+    for k, i in enumerate(ids):
+        np.testing.assert_allclose(fs.J[k], pin.getFrameJacobian(m, d, i, LWA), atol=1e-12)
+        np.testing.assert_allclose(fs.drift[k], pin.getFrameClassicalAcceleration(m, d, i, LWA).vector, atol=1e-10)
+        np.testing.assert_allclose(fs.pos[k], d.oMf[i].translation, atol=1e-14)
+    for k, i in enumerate(ids[:2]):
+        np.testing.assert_allclose(fs.rot[k], d.oMf[i].rotation, atol=1e-15)
+    np.testing.assert_allclose(fs.JA_flat[fs.com_row:, :m.nv], d.Jcom)

@@ -8,6 +8,8 @@ import numpy as np
 import pinocchio as pin
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: FrameSets of at most this many frames use per-frame Pinocchio calls (see FrameSet)
+PER_FRAME_MAX = 4
 
 #: Bumped whenever a :class:`Watched` attribute changes value (task and contact activity,
 #: constraint and contact gains, force bounds, friction): a QP re-reads them only then.
@@ -33,6 +35,34 @@ class Watched:
             EPOCH[0] += 1
 
 
+def _placement_table(placements, n: int) -> np.ndarray | None:
+    """(n, 12) read-only view of a Pinocchio SE3 vector (see :attr:`KinematicsCache.frame_table`),
+    or None if its memory is not laid out as 12 contiguous doubles a placement."""
+    if n == 0:
+        return None
+    first = placements[0].rotation
+    addr = first.__array_interface__["data"][0]
+    stride = 12 * first.itemsize
+    ok = first.dtype == np.float64 and first.flags.f_contiguous and not first.flags.owndata
+    for i in range(n):
+        if not ok:
+            break
+        t = placements[i].translation
+        r = placements[i].rotation
+        ok = (r.__array_interface__["data"][0] == addr + i * stride
+              and t.__array_interface__["data"][0] == addr + i * stride + 9 * first.itemsize
+              and not t.flags.owndata)
+    if not ok:
+        return None
+    table = np.lib.stride_tricks.as_strided(first.reshape(-1, order="F"), shape=(n, 12),
+                                            strides=(stride, first.itemsize), writeable=False)
+    for i in range(n):
+        if not (np.array_equal(table[i, 9:], placements[i].translation)
+                and np.array_equal(table[i, :9], placements[i].rotation.reshape(-1, order="F"))):
+            return None
+    return table
+
+
 class KinematicsCache:
     """Dynamics and kinematics terms of one state ``(q, v)``.
 
@@ -55,6 +85,8 @@ class KinematicsCache:
         self.v = np.zeros(model.nv)
         self._lower = np.tril_indices(model.nv, -1)
         self.stamp = 0  # incremented by every update: FrameSet results are valid for one stamp
+        self._dJ_stamp = -1
+        self._frame_table = _MISSING
         # a free-flyer root lets every frame position be read off its LWA Jacobian (see FrameSet)
         self.free_flyer_root = (model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer"
                                 and model.joints[1].idx_q == 0 and model.joints[1].idx_v == 0)
@@ -69,6 +101,27 @@ class KinematicsCache:
         pin.centerOfMass(m, d, pin.KinematicLevel.ACCELERATION, False)
         self._stale = True
         self.stamp += 1
+
+    @property
+    def frame_table(self) -> np.ndarray | None:
+        """(nframes, 12) read-only live view of every ``data.oMf[i]``: its rotation in column
+        order (9) then its translation (3); None where Pinocchio's layout is not that.
+
+        Reading ``oMf[i].translation`` through the bindings costs 2-6 us per frame; this view
+        over the same memory (``std::vector<SE3>``, 96 bytes a placement, never reallocated
+        for a given ``data``) costs nothing. The layout is checked against the accessors once.
+        """
+        if self._frame_table is _MISSING:
+            self._frame_table = _placement_table(self.data.oMf, self.model.nframes)
+        return self._frame_table
+
+    def dJ(self) -> np.ndarray:
+        """(6, nv) time derivative of the world-frame joint Jacobians ``data.J`` (one
+        ``computeJointJacobiansTimeVariation`` per state, on first use)."""
+        if self._dJ_stamp != self.stamp:
+            pin.computeJointJacobiansTimeVariation(self.model, self.data, self.q, self.v)
+            self._dJ_stamp = self.stamp
+        return self.data.dJ
 
     def _refresh(self) -> None:
         d = self.data
@@ -172,10 +225,20 @@ class FrameSet:
     rotations of the ``rotations`` frames. With ``com``, three more rows of ``JA_flat``
     (from ``com_row``) hold the COM Jacobian, drift and position.
 
-    With a free-flyer root, positions need no placement look-up: for any frame the LWA
-    Jacobian's linear rows in the base's angular columns are ``-[p - p_base]x R_base``
-    and its angular rows there are ``R_base``, so ``p = p_base - vee(J_lin[:, 3:6] R_base^T)``
-    (exact to rounding; checked against ``oMf`` in the tests).
+    Everything comes from the joint Jacobians the cache's one Pinocchio pass left in
+    ``data.J`` (world frame, (6, nv)) and their time derivative ``data.dJ`` (one
+    ``computeJointJacobiansTimeVariation`` per state), with no per-frame Pinocchio call:
+    with ``X_f = [[I, -[p_f]x], [0, I]]`` (6, 6) stacked in ``X`` (6F, 6) and ``S`` (6F, nv)
+    the 0/1 mask of the columns supporting each frame,
+
+    * ``J_f = S_f * (X_f J)``: the LWA Jacobian at the frame origin ``p_f``;
+    * ``[v_f; w_f] = J_f v``: the frame's linear and angular velocity;
+    * ``Jdot_f v = X_f (dJ (S_f v)) + [w_f x v_f; 0]``: the classical acceleration at zero
+      vdot (``d/dt (v_o + w x p) = a_o + alpha x p + w x pdot``).
+
+    Sets of at most :data:`PER_FRAME_MAX` frames call ``getFrameJacobian`` and
+    ``getFrameClassicalAcceleration`` per frame instead (cheaper for so few). Positions and
+    rotations are read from :attr:`KinematicsCache.frame_table` either way.
     """
 
     def __init__(self, cache: KinematicsCache, frames: Sequence[int], rotations: Sequence[int] = (),
@@ -191,18 +254,47 @@ class FrameSet:
         self.J = self.JA[:, :, :nv]
         self.drift = self.JA[:, :, nv]
         self.pos = self.JA[:, :3, nv + 1]
-        self._J_out = self.JA_flat[:, :nv]
-        self._drift_out = self.JA_flat[:, nv]
         self._H = np.zeros((nr, 4, 4))
         self._H_flat = self._H.reshape(4 * nr, 4)
         self.rot = self._H[:, :3, :3]
-        # free-flyer position trick: X = J_lin[:, 3:6] R_base^T for every frame, then vee(-X)
-        self._A = self.JA_flat[:6 * nf, 3:6]
-        self._X = np.zeros((6 * nf, 3))
-        self._vee_idx = np.array([[(6 * k + 2) * 3 + 1, 6 * k * 3 + 2, (6 * k + 1) * 3] for k in range(nf)],
-                                 dtype=int).reshape(-1)
-        self._vee = np.zeros((nf, 3))
-        self._ff = cache.free_flyer_root
+        # X (6F, 6) = per frame [[I, -[p]x], [0, I]]; its six p entries come from the positions
+        self._X = np.tile(np.eye(6), (nf, 1))
+        self._X3 = self._X.reshape(nf, 6, 6)
+        dst, src, sign = [], [], []
+        for k in range(nf):
+            # -[p]x = [[0, pz, -py], [-pz, 0, px], [py, -px, 0]]; p is column 9 + c of _pos_buf row k
+            for (i, j), (sg, c) in {(0, 4): (1, 2), (0, 5): (-1, 1), (1, 3): (-1, 2), (1, 5): (1, 0),
+                                    (2, 3): (1, 1), (2, 4): (-1, 0)}.items():
+                dst.append((6 * k + i) * 6 + j)
+                src.append(12 * k + 9 + c)
+                sign.append(float(sg))
+        self._X_dst, self._X_src = np.array(dst, dtype=int), np.array(src, dtype=int)
+        self._X_sign, self._X_val = np.array(sign), np.zeros(len(sign))
+        self._mask_f = np.zeros((nf, nv))
+        for k, fid in enumerate(self.ids):
+            self._mask_f[k] = cache.frame_support(fid)
+        self._mask = np.repeat(self._mask_f, 6, axis=0)   # (6F, nv)
+        self._S = np.zeros((nf, nv))
+        self._JJ = np.zeros((12, nv))
+        self._W = np.zeros((nf, 12))
+        self._VA = np.zeros((nf, 6, 2))                    # per frame [v_f, w_f | drift]
+        self._XJ = np.zeros((6 * nf, nv))
+        # w x v_f per frame: _VA flat index of (k, row, 0) is 12 k + 2 row
+        k12 = np.repeat(12 * np.arange(nf), 3)
+        c = np.tile(np.arange(3), nf)
+        self._cross_idx = np.concatenate([k12 + 2 * (3 + (c + 1) % 3), k12 + 2 * ((c + 2) % 3),
+                                          k12 + 2 * (3 + (c + 2) % 3), k12 + 2 * ((c + 1) % 3)])
+        self._c4 = np.zeros((4, 3 * nf))
+        self._cross = np.zeros(3 * nf)
+        self._tmp = np.zeros(3 * nf)
+        # rows of the cache's frame table (positions, rotations): one take each
+        self._ids_arr = np.array(self.ids, dtype=int)
+        self._pos_buf = np.zeros((nf, 12))
+        self._rot_arr = np.array(self.rot_ids, dtype=int)
+        self._rot_buf = np.zeros((nr, 12))
+        #: few frames: per-frame Pinocchio calls cost less than the stacked products (measured
+        #: crossover about 4 frames: 2 calls a frame against about 15 numpy calls in all)
+        self._per_frame = nf <= PER_FRAME_MAX
         self._cache = cache
         self.stamp = -1
 
@@ -210,29 +302,60 @@ class FrameSet:
         return self.ids.index(int(fid))
 
     def compute(self, cache: KinematicsCache) -> None:
+        """Fill ``JA_flat`` and ``rot`` at the cache's state (once per ``cache.stamp``)."""
         if self.stamp == cache.stamp and cache is self._cache:
             return
-        m, d = cache.model, cache.data
+        d = cache.data
         ids = self.ids
-        if self.com:
+        nv = cache.nv
+        table = cache.frame_table
+        if ids and self._per_frame:
             jac, acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
-            np.concatenate([jac(m, d, i, LWA) for i in ids] + [d.Jcom], out=self._J_out)
-            np.concatenate([acc(m, d, i, LWA).vector for i in ids] + [d.acom[0]], out=self._drift_out)
-            self.JA_flat[self.com_row:, -1] = d.com[0]
-        elif ids:
-            jac, acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
-            np.concatenate([jac(m, d, i, LWA) for i in ids], out=self._J_out)
-            np.concatenate([acc(m, d, i, LWA).vector for i in ids], out=self._drift_out)
-        if ids:
-            if self._ff:
-                np.matmul(self._A, self.JA[0, 3:6, 3:6].T, out=self._X)
-                self._X.take(self._vee_idx, None, self._vee.reshape(-1), "clip")
-                np.subtract(cache.q[:3], self._vee, out=self.pos)
+            m = cache.model
+            np.concatenate([jac(m, d, i, LWA) for i in ids], out=self.JA_frames[:, :nv])
+            np.concatenate([acc(m, d, i, LWA).vector for i in ids], out=self.JA_frames[:, nv])
+            if table is not None:
+                table.take(self._ids_arr, 0, self._pos_buf, "clip")
+                self.pos[...] = self._pos_buf[:, 9:]
             else:
                 oMf = d.oMf
                 np.stack([oMf[i].translation for i in ids], out=self.pos)
+        elif ids:
+            pos = self.pos
+            if table is not None:
+                table.take(self._ids_arr, 0, self._pos_buf, "clip")
+                pos[...] = self._pos_buf[:, 9:]
+            else:
+                oMf = d.oMf
+                np.stack([oMf[i].translation for i in ids], out=self._pos_buf[:, 9:])
+                pos[...] = self._pos_buf[:, 9:]
+            X = self._X
+            np.multiply(self._pos_buf.take(self._X_src), self._X_sign, out=self._X_val)
+            X.reshape(-1)[self._X_dst] = self._X_val
+            np.multiply(self._mask_f, cache.v, out=self._S)      # (F, nv): v on each frame's support
+            np.concatenate((d.J, cache.dJ()), out=self._JJ)       # (12, nv): [J; dJ], world frame
+            np.matmul(self._S, self._JJ.T, out=self._W)          # (F, 12): [J v; dJ v] of each frame's body
+            np.matmul(self._X3, self._W.reshape(-1, 2, 6).transpose(0, 2, 1), out=self._VA)  # (F, 6, 2)
+            np.matmul(X, self._JJ[:6], out=self._XJ)
+            np.multiply(self._XJ, self._mask, out=self.JA_frames[:, :nv])
+            va = self._VA.reshape(-1)
+            va.take(self._cross_idx, None, self._c4.reshape(-1), "clip")  # w and v_f, rotated twice
+            c4 = self._c4
+            np.multiply(c4[0], c4[1], out=self._cross)
+            np.multiply(c4[2], c4[3], out=self._tmp)
+            self._cross -= self._tmp
+            self._VA[:, :3, 1] += self._cross.reshape(-1, 3)      # + w x v_f
+            self.JA[:, :, nv] = self._VA[:, :, 1]
+        if self.com:
+            self.JA_flat[self.com_row:, :nv] = d.Jcom
+            self.JA_flat[self.com_row:, nv] = d.acom[0]
+            self.JA_flat[self.com_row:, nv + 1] = d.com[0]
         if self.rot_ids:
-            oMf = d.oMf
-            np.concatenate([oMf[i].np for i in self.rot_ids], out=self._H_flat)
+            if table is not None:  # column-ordered rotations read row-wise are R^T
+                table.take(self._rot_arr, 0, self._rot_buf, "clip")
+                np.copyto(self.rot, self._rot_buf[:, :9].reshape(-1, 3, 3).transpose(0, 2, 1))
+            else:
+                oMf = d.oMf
+                np.concatenate([oMf[i].np for i in self.rot_ids], out=self._H_flat)
         self.stamp = cache.stamp
         self._cache = cache
