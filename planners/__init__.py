@@ -31,6 +31,7 @@ from .s2s import (
     p2_step_sizes,
     split_feedforward,
 )
+from .path import Path, PurePursuit, PurePursuitConfig, figure_eight_path, square_path
 from .safeguards import Safeguards
 from .stance import Stance
 from .stepping import (
@@ -56,6 +57,7 @@ __all__ = [
     "P1Orbit", "P2Orbit", "S2SModel", "condition_number", "controllability_matrix",
     "deadbeat_gain", "is_controllable", "lqr_gain", "p1_orbit_state", "p1_output_feedforward",
     "p2_orbit_states", "p2_output_feedforward", "p2_step_sizes", "split_feedforward",
+    "Path", "PurePursuit", "PurePursuitConfig", "figure_eight_path", "square_path",
     "Safeguards", "Stance",
     "CONTROLLER_NAMES", "HLIPController", "LegPlan", "OutputTrackingController", "StateTrackingController",
     "StepLimits", "Stepping3D", "Stepping3DConfig", "SteppingConfig", "SteppingController",
