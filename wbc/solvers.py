@@ -28,9 +28,16 @@ _BACKENDS = {"automatic": proxqp.dense.DenseBackend.Automatic, "primal-dual": pr
 
 @dataclass
 class SolverSettings:
-    """ProxQP settings. ``dense_backend``: ``"automatic"`` (ProxQP's choice: the primal-dual
-    LDLT for these sizes), ``"primal-dual"`` or ``"primal"`` (factorises only n x n; more
-    iterations, less memory)."""
+    """ProxQP settings. ``dense_backend``: ``"automatic"`` (the default, ProxQP's choice: the
+    primal-dual LDLT for these sizes), ``"primal-dual"`` or ``"primal"`` (factorises only the
+    n x n primal system: about 8 % faster per solve on the G1 and Cassie standing QPs, but
+    two solves of one QP from different warm starts then differ by up to 2.5e-3 N m, above
+    the 1e-3 the QP tests hold the default to, so it is not the default).
+
+    Threads: ProxQP's dense solve is single-threaded; numpy/scipy's BLAS is not. For a 1 kHz
+    loop on a small machine run with ``OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1`` (set before
+    numpy is imported, as ``benchmarks/`` do): BLAS threads on 50-dimensional products only
+    add wake-up latency, and with two threads one 2x2 scipy Riccati solve took 48 ms wall."""
 
     eps_abs: float = 1e-6
     eps_rel: float = 0.0
