@@ -8,10 +8,12 @@ controller takes:
     target  = the point of the path ``lookahead`` ahead of the robot's projection on it
     alpha   = bearing of the target in the heading frame
     omega_z = clip(2 v sin(alpha) / lookahead, +-omega_max)         (pure pursuit curvature)
-    v_x     = v_max * max(cos(alpha), 0) ** 2,  then slowed near the end of the path
+    v_x     = v_max * max(cos(alpha), 0) ** 2 * max(cos(alpha_far), 0) ** 2,
+              then slowed near the end of the path
 
-so the robot slows down and turns (in place when ``|alpha| > turn_in_place``) at a sharp
-corner instead of cutting it. Commands are rate limited (``accel``, ``yaw_accel``).
+with ``alpha_far`` the bearing of the point a braking distance ``v_max^2 / (2 accel)``
+beyond the target, so the robot slows down before a sharp corner and turns there (in place
+when ``|alpha| > turn_in_place``) instead of cutting it. Commands are rate limited (``accel``, ``yaw_accel``).
 """
 
 from __future__ import annotations
@@ -160,6 +162,7 @@ class PurePursuit:
         if remaining < cfg.goal_tolerance + 1e-9 and np.hypot(goal[0] - x, goal[1] - y) < cfg.goal_tolerance:
             self.finished = True
         target = path.point(self.s + cfg.lookahead)
+        far = path.point(self.s + cfg.lookahead + cfg.v_max**2 / (2 * cfg.accel))
         if self.finished:
             want = np.zeros(3)
         else:
@@ -168,11 +171,13 @@ class PurePursuit:
             fx, fy = c * dx + s * dy, -s * dx + c * dy  # target in the heading frame
             alpha = math.atan2(fy, fx)
             dist = max(math.hypot(fx, fy), 1e-6)
+            gx, gy = far[0] - x, far[1] - y
+            alpha_far = math.atan2(-s * gx + c * gy, c * gx + s * gy)
             if abs(alpha) > cfg.turn_in_place:
                 v = 0.0
                 w = math.copysign(cfg.omega_max, alpha)
             else:
-                v = cfg.v_max * max(math.cos(alpha), 0.0) ** 2
+                v = cfg.v_max * max(math.cos(alpha), 0.0) ** 2 * max(math.cos(alpha_far), 0.0) ** 2
                 v = min(v, math.sqrt(2 * cfg.accel * max(remaining, 0.0)))  # stop at the end
                 w = 2.0 * max(v, 0.1) * math.sin(alpha) / dist
                 w = min(max(w, -cfg.omega_max), cfg.omega_max)
