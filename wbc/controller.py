@@ -49,11 +49,44 @@ class WbcConfig:
     mu: float = 0.8
     contact_min_force: float = 20.0  # N per stance foot: a foot the QP unloads lifts off in the simulator
     contact_kd: float = 0.0
-    loop_kp: float = 400.0
-    loop_kd: float = 40.0
+    # Baumgarte gains of the loop closures. Zero: the QP keeps the measured loop as it is
+    # (J vdot + Jdot v = 0) instead of closing its error. A plant's loop stretches under load
+    # (a soft achilles rod: 3-8 mm); closing that measured error asks the model for an
+    # acceleration the plant never makes, and with 400 / 40 a randomized plant with soft
+    # loops (robots.draw_plant(4, factors="loop_compliance")) pitched its pelvis 14.8 deg while
+    # standing (2.4 deg with 0 / 0).
+    loop_kp: float = 0.0
+    loop_kd: float = 0.0
     spring_kd: float = 120.0  # QP-side damping of spring rates: removes the leg-spring bounce
     rigid_springs: bool = True
     weights: QPWeights = field(default_factory=QPWeights)
+
+    def __post_init__(self) -> None:
+        """Every gain, weight and limit finite and in range (one ValueError naming it)."""
+        def numbers(value) -> list:
+            items = list(value) if isinstance(value, (tuple, list, np.ndarray)) else [value]
+            if not items or not all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+                                    and np.isfinite(x) for x in items):
+                return []
+            return items
+
+        for name in ("com", "base_orientation", "swing_foot", "swing_foot_orientation", "posture", "leg_yaw"):
+            gains = getattr(self, name)
+            if not isinstance(gains, Gains):
+                raise ValueError(f"{name} must be Gains(kp, kd, weight), got {gains!r}")
+            for part in ("kp", "kd", "weight"):
+                values = numbers(getattr(gains, part))
+                if not values or min(values) < 0:
+                    raise ValueError(f"{name}.{part} must be finite numbers >= 0, got {getattr(gains, part)!r}")
+        for name in ("mu", "contact_min_force", "contact_kd", "loop_kp", "loop_kd", "spring_kd"):
+            values = numbers(getattr(self, name))
+            if len(values) != 1 or values[0] < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
+        if not self.mu > 0:
+            raise ValueError(f"mu must be > 0, got {self.mu!r}")
+        if not isinstance(self.weights, QPWeights):
+            raise ValueError(f"weights must be a QPWeights, got {self.weights!r}")
+        self.weights.check()
 
 
 def leg_yaw_joints(robot: RobotModel, cache: KinematicsCache) -> dict[str, tuple[str, float]]:
