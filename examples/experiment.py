@@ -15,22 +15,22 @@ to in some of them: that is the paper's point, reported, not hidden).
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import sys
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import walk  # noqa: E402
-from common import TimeSeries, WallClock, add_plant_arguments, finish, parser, plant_draw, plant_options, run_dir  # noqa: E402
-
-import planners  # noqa: E402
-
-CONTROLLERS = tuple(planners.CONTROLLER_NAMES)
+from common import (CONTROLLERS, RunGuard, TimeSeries, WallClock, add_plant_arguments, exit_status,  # noqa: E402
+                    finish, nonnegative_float, parser, plant_draw, plant_options, positive_float, positive_int,
+                    run_dir)
+from runner import _worker_init, stop_workers  # noqa: E402
 FORWARD = "0:0:10,0.5:0:10,1.0:0:10"  # the forward plateaus of E1
 
 
@@ -76,11 +76,6 @@ EXPERIMENTS = {
     "e6": "slopes of +-0.1 rad (swing foot parallel to the stance foot)",
     "e7": "adaptation gain sweep",
 }
-
-
-def _quiet_worker() -> None:
-    """Worker processes of --jobs: only errors from the runs (each run prints its summary)."""
-    logging.getLogger().setLevel(logging.ERROR)
 
 
 def run_metrics(z: Mapping[str, np.ndarray]) -> dict:
@@ -133,22 +128,24 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("experiment", choices=sorted(EXPERIMENTS), help="which experiment")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
                    help="stepping controllers to compare (default: all)")
-    p.add_argument("--forces", nargs="+", type=float, default=[25.0, 50.0, 75.0, 100.0],
+    p.add_argument("--forces", nargs="+", type=nonnegative_float, default=[25.0, 50.0, 75.0, 100.0],
                    help="E5 drag forces, N (lateral runs up to 50 N)")
-    p.add_argument("--gammas", nargs="+", type=float, default=[0.05, 0.2, 0.5, 1.0], help="E7 adaptation gains")
-    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (no --viz then)")
+    p.add_argument("--gammas", nargs="+", type=positive_float, default=[0.05, 0.2, 0.5, 1.0],
+                   help="E7 adaptation gains")
+    p.add_argument("--jobs", type=positive_int, default=1, help="runs in parallel (no --viz then)")
     add_plant_arguments(p)
     args = p.parse_args(argv)
     plant_draw(args, p)  # checked here; each run draws it again from the same seed
     plant_options(args, p)
-    if args.jobs < 1:
-        p.error(f"--jobs must be >= 1, got {args.jobs}")
     if args.viz and args.jobs > 1:
         p.error("--viz needs --jobs 1 (one live view at a time)")
-    if any(f < 0 for f in args.forces) or any(g <= 0 for g in args.gammas):
-        p.error(f"--forces must be >= 0 and --gammas > 0, got {args.forces} and {args.gammas}")
-    out = run_dir(args)
+    if max(args.forces) > 1000.0:
+        p.error(f"--forces must be <= 1000 N, got {max(args.forces):g}")
     runs = experiment_runs(args.experiment, tuple(args.controllers), args.forces, args.gammas)
+    if not runs:
+        p.error(f"{args.experiment} has no runs for --controllers {' '.join(args.controllers)}")
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    out = run_dir(args)
     common = ["--robot", args.robot, "--backend", args.backend, "--seed", str(args.seed)]
     if args.plant_seed is not None:
         common += ["--plant-seed", str(args.plant_seed), "--plant-factors", args.plant_factors,
@@ -159,30 +156,76 @@ def main(argv: list[str] | None = None) -> dict:
         common += ["--duration", str(args.duration)]
     if args.viz:
         common += ["--viz", args.viz]
-    argvs = [[*common, "--controller", r.controller, *r.args, "--out", os.path.join(out, r.label)] for r in runs]
+    if args.overwrite:
+        common += ["--overwrite"]
+    argvs = {r.label: [*common, "--controller", r.controller, *r.args, "--out", os.path.join(out, r.label)] for r in runs}
     clock = WallClock()
-    if args.jobs == 1:
-        results = [walk.main(a) for a in argvs]
-    else:
-        with ProcessPoolExecutor(args.jobs, initializer=_quiet_worker) as pool:
-            results = list(pool.map(walk.main, argvs))
+    results: dict[str, dict] = {}
+    with RunGuard() as guard:
+        guard.check()  # a signal since the folder was taken
+        if args.jobs == 1:
+            guard.running(f"running {len(runs)} runs of {args.experiment} -> {out}")
+            for r in runs:
+                guard.check()
+                results[r.label] = res = walk.main(argvs[r.label])
+                if res.get("status") == "interrupted":  # the run took the signal: stop the experiment too
+                    raise KeyboardInterrupt(res.get("message") or "interrupted")
+        else:
+            # waiting on the workers: a signal stops it at once
+            guard.running(f"running {len(runs)} runs of {args.experiment}, {args.jobs} at a time -> {out}", defer=False)
+            futures = {}
+            try:
+                with ProcessPoolExecutor(args.jobs, initializer=_worker_init) as pool:
+                    futures = {pool.submit(walk.main, argvs[r.label]): r.label for r in runs}
+                    try:
+                        for f in as_completed(futures):
+                            results[futures[f]] = f.result()
+                    except BaseException:
+                        stop_workers(pool, futures)  # each running walk writes its results, then the pool closes
+                        raise
+            finally:
+                for f, label in futures.items():
+                    if label not in results and f.done() and not f.cancelled() and f.exception() is None:
+                        results[label] = f.result()
+    wall = clock.elapsed()
+    for r in runs:  # a run whose worker ended early may still have written its folder
+        path = os.path.join(out, r.label, "summary.json")
+        if r.label not in results and os.path.isfile(path):
+            with open(path) as fh:
+                results[r.label] = json.load(fh)
     series = TimeSeries()
     entries = []
-    for r, res in zip(runs, results):
-        z = np.load(os.path.join(out, r.label, "timeseries.npz"))
+    for r in runs:
+        res = results.get(r.label)
+        if res is None:
+            entries.append({"label": r.label, "controller": r.controller, "args": r.args, "status": "not run",
+                            "fell": False, "sim_time_s": 0.0, "plateaus": []})
+            continue
+        path = os.path.join(out, r.label, "timeseries.npz")
+        z = dict(np.load(path)) if os.path.isfile(path) else {}
         t, v = (walk.foot_placement_velocity(z["step_t"], z["step_foothold"]) if "step_t" in z
                 else (np.zeros(0), np.zeros((0, 2))))
         for k in range(len(t)):
             series.add(**{f"t_{r.label}": t[k], f"vx_{r.label}": v[k, 0], f"vy_{r.label}": v[k, 1]})
-        entries.append({"label": r.label, "controller": r.controller, "args": r.args, "fell": res["fell"],
-                        "sim_time_s": res["sim_time_s"], "plateaus": res["plateaus"], **run_metrics(z)})
-    wall = clock.elapsed()
-    sim_time = float(sum(r["sim_time_s"] for r in results))
+        entries.append({"label": r.label, "controller": r.controller, "args": r.args, "status": res.get("status"),
+                        **({"message": res["message"]} if res.get("message") else {}), "fell": bool(res.get("fell")),
+                        "sim_time_s": res.get("sim_time_s") or 0.0, "plateaus": res.get("plateaus") or [],
+                        **run_metrics(z)})
+    done = [results[r.label] for r in runs if r.label in results]
+    status = guard.fields()
+    failed = [e for e in entries if e["status"] == "error"]
+    if guard.status in ("completed", "fell") and failed:
+        status = {"status": "error", "message": f"{len(failed)} run(s) failed: " +
+                  "; ".join(f"{e['label']}: {e.get('message')}" for e in failed[:3])}
+    elif guard.status in ("completed", "fell"):
+        status = {"status": "fell" if any(e["fell"] for e in entries) else "completed"}
+    sim_time = float(sum(r.get("sim_time_s") or 0.0 for r in done))
     summary = {
         "experiment": args.experiment, "description": EXPERIMENTS[args.experiment], "backend": args.backend,
-        "fell": any(r["fell"] for r in results), "sim_time_s": sim_time, "wall_time_s": wall,
-        "realtime_factor": sim_time / wall, "ticks": int(sum(r["ticks"] for r in results)),
-        "qp_failures": int(sum(r["qp_failures"] for r in results)), "runs": entries,
+        "fell": any(e["fell"] for e in entries), **status, "sim_time_s": sim_time, "wall_time_s": wall,
+        "realtime_factor": sim_time / wall if wall > 0 else 0.0, "ticks": int(sum(r.get("ticks") or 0 for r in done)),
+        "qp_failures": int(sum(r.get("qp_failures") or 0 for r in done)),
+        "runs_planned": len(runs), "runs_done": sum(e["status"] not in ("not run",) for e in entries), "runs": entries,
     }
     summary = finish(out, summary, series, plot)
     print(f"\n{args.experiment}: {EXPERIMENTS[args.experiment]} ({args.backend})")
@@ -190,9 +233,9 @@ def main(argv: list[str] | None = None) -> dict:
         errs = " ".join("--" if pl["error"] is None else f"{pl['error'][0]:+.3f}/{pl['error'][1]:+.3f}"
                         for pl in e["plateaus"])
         drift = " ".join(f"drift {k} {v:.3f}" for k, v in e.get("drift_m_per_s", {}).items()) if args.experiment == "e5" else ""
-        print(f"  {e['label']:28s} fell={str(e['fell']):5s} errors {errs}  {drift}")
+        print(f"  {e['label']:28s} {e['status']:11s} fell={str(e['fell']):5s} errors {errs}  {drift}")
     return summary
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(exit_status(main()))

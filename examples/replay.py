@@ -18,30 +18,23 @@ prints the viewer's one line and ends (status 0): there is nothing else to do.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import sys
 import time
+import zipfile
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.dirname(_HERE), _HERE]  # the repo (robots, viz) and examples/ (common)
 
-import robots  # noqa: E402
-import viz  # noqa: E402
-from viz.replay import load_series, replay  # noqa: E402
+import robots  # noqa: E402  (light: the models load on robots.load)
 
-from common import positive_float  # noqa: E402
-
-
-def nonnegative_float(text: str) -> float:
-    value = float(text)
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
+from common import ArgumentParser, nonnegative_float, positive_float  # noqa: E402
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="examples/replay.py", description="Replay a saved run in meshcat.")
+    p = ArgumentParser(prog="examples/replay.py", description="Replay a saved run in meshcat.")
     p.add_argument("run_dir", metavar="RUN_DIR", help="run folder (with timeseries.npz) or an NPZ file")
     p.add_argument("--robot", default=None, choices=robots.known_robots(),
                    help="robot drawn (default: the run's summary.json, else cassie)")
@@ -57,13 +50,26 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    series = load_series(args.run_dir)
+    p = parser()
+    args = p.parse_args(argv)
+    import viz
+    from viz.replay import load_series, replay
+
+    if not os.path.exists(args.run_dir):
+        p.error(f"RUN_DIR {args.run_dir!r}: no such folder or file")
+    try:
+        series = load_series(args.run_dir)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        p.error(f"RUN_DIR {args.run_dir!r}: cannot read its time series ({type(err).__name__}: {err})")
+    if len(series) == 0 or series.q.ndim != 2:
+        p.error(f"RUN_DIR {args.run_dir!r}: the time series holds no rows to replay")
+    status = _run_status(args.run_dir)
+    if status not in (None, "completed", "fell"):
+        print(f"replay: this run ended {status}; replaying the {len(series)} rows it recorded", flush=True)
     name = args.robot or (series.robot if series.robot in robots.known_robots() else "cassie")
     robot = robots.load(name)
     if series.q.shape[1] != robot.model.nq:
-        print(f"replay: q has {series.q.shape[1]} columns, {name} has nq = {robot.model.nq}", file=sys.stderr)
-        return 2
+        p.error(f"RUN_DIR {args.run_dir!r}: q has {series.q.shape[1]} columns, {name} has nq = {robot.model.nq}")
     viewer = viz.open_viewer(robot, args.viz, rate_hz=args.rate)
     if viewer is None:
         return 0
@@ -82,6 +88,16 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         viewer.close()
     return 0
+
+
+def _run_status(run_dir: str) -> str | None:
+    """The ``status`` in the run's summary.json, if it has one."""
+    path = os.path.join(run_dir if os.path.isdir(run_dir) else os.path.dirname(os.path.abspath(run_dir)), "summary.json")
+    try:
+        with open(path) as fh:
+            return json.load(fh).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import importlib
 import json
 import logging
 import os
+import signal
 import sys
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -65,6 +66,7 @@ def execute(spec: RunSpec) -> dict:
 
     The script's printout goes to ``<out>/log.txt``. An exception that escapes the script
     (it should not: examples record errors in their summary) becomes an ``error`` record.
+    A run not finished before (interrupted, error) is run again into its folder (``--overwrite``).
     """
     if EXAMPLES_DIR not in sys.path:
         sys.path.insert(0, EXAMPLES_DIR)
@@ -78,7 +80,7 @@ def execute(spec: RunSpec) -> dict:
         root.handlers, root.level = [handler], logging.WARNING
         try:
             module = importlib.import_module(spec.example)
-            summary = module.main([*spec.argv, "--out", spec.out])
+            summary = module.main([*spec.argv, "--out", spec.out, "--overwrite"])
         except SystemExit as exc:  # argparse refusals
             summary = {"status": "error", "message": f"refused: exit {exc.code}", "fell": False}
         except Exception as exc:  # noqa: BLE001 - reported in the record
@@ -97,10 +99,20 @@ class LocalPool:
         self.jobs = jobs
 
     def run(self, specs: list[RunSpec]) -> Iterator[dict]:
-        """Yield each spec's record as it finishes (any order)."""
+        """Yield each spec's record as it finishes (any order).
+
+        On a KeyboardInterrupt (SIGINT, or SIGTERM through :class:`common.RunGuard`) the runs
+        not started are dropped and the running ones get SIGTERM, so each writes its results
+        (status ``interrupted``) before the pool closes.
+        """
         if self.jobs == 1:
+            from common import stop_requested
+
             for s in specs:
-                yield execute(s)
+                rec = execute(s)
+                yield rec
+                if stop_requested() is not None:  # the run took the signal; the batch stops too
+                    raise KeyboardInterrupt(f"signal {stop_requested()}")
             return
         with ProcessPoolExecutor(self.jobs, initializer=_worker_init) as pool:
             futures = [pool.submit(execute, s) for s in specs]
@@ -108,8 +120,7 @@ class LocalPool:
                 for f in as_completed(futures):
                     yield f.result()
             except BaseException:
-                for f in futures:
-                    f.cancel()
+                stop_workers(pool, futures)
                 raise
 
     def close(self) -> None:
@@ -160,8 +171,22 @@ class RayPool:
         self.ray.shutdown()
 
 
+def stop_workers(pool: ProcessPoolExecutor, futures) -> None:
+    """Cancel the futures not started and send SIGTERM to the pool's live workers: a run in a
+    worker then ends at its next tick and writes its results (status ``interrupted``)."""
+    for f in futures:
+        f.cancel()
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        if proc.is_alive():
+            with contextlib.suppress(OSError):
+                os.kill(proc.pid, signal.SIGTERM)
+
+
 def _worker_init() -> None:
-    """Pool workers: one BLAS thread each (the runs are the parallelism), errors only."""
+    """Pool workers: one BLAS thread each (the runs are the parallelism), errors only; SIGINT
+    and SIGTERM are left to the runs (:class:`common.RunGuard`) and ignored between them."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:
@@ -211,4 +236,4 @@ def run_all(specs: Iterable[RunSpec], pool, progress: bool = True) -> list[dict]
     return records
 
 
-__all__ = ["RunSpec", "execute", "finished_summary", "LocalPool", "RayPool", "run_all", "FINAL_STATUSES"]
+__all__ = ["RunSpec", "execute", "finished_summary", "LocalPool", "RayPool", "run_all", "stop_workers", "FINAL_STATUSES"]

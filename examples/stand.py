@@ -11,16 +11,14 @@ solve the QP -> send the torques -> step the simulator.
 from __future__ import annotations
 
 import logging
+import sys
 import time
 
 import numpy as np
-from tqdm import tqdm
 
-import backends
-import robots
-from common import (TimeSeries, WallClock, add_plant_arguments, contact_arrows, finish, parser, plant_draw,
-                    plant_options, run_dir)
-from wbc import WholeBodyController
+from common import (RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, exit_status, finish,
+                    finish_early, finite_float, nonnegative_float, parser, plant_draw, plant_options, positive_float,
+                    run_dir)
 
 FALL_HEIGHT_FRACTION = 0.7  # pelvis below 70 % of its standing height: fallen
 FALL_TILT_DEG = 45.0
@@ -69,90 +67,113 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     p = parser("stand", __doc__.splitlines()[0], robots=("cassie", "g1"), default_duration=10.0)
-    p.add_argument("--push", type=float, default=0.0, help="horizontal push on the pelvis, N")
+    p.add_argument("--push", type=nonnegative_float, default=0.0, help="horizontal push on the pelvis, N")
     p.add_argument("--push-direction", default="x", choices=sorted(DIRECTIONS))
-    p.add_argument("--push-at", type=float, default=2.0, help="push start, s")
-    p.add_argument("--push-for", type=float, default=0.5, help="push duration, s")
-    p.add_argument("--dip", type=float, default=0.0, help="lower the COM by this much and raise it back, m")
-    p.add_argument("--dip-at", type=float, default=1.0, help="start of the COM dip, s")
+    p.add_argument("--push-at", type=nonnegative_float, default=2.0, help="push start, s")
+    p.add_argument("--push-for", type=positive_float, default=0.5, help="push duration, s")
+    p.add_argument("--dip", type=finite_float, default=0.0, help="lower the COM by this much and raise it back, m")
+    p.add_argument("--dip-at", type=nonnegative_float, default=1.0, help="start of the COM dip, s")
     add_plant_arguments(p)
     args = p.parse_args(argv)
     draw = plant_draw(args, p)
     user_plant = plant_options(args, p)
-    if args.push < 0 or args.push_for <= 0:
-        p.error(f"--push must be >= 0 and --push-for > 0, got {args.push} and {args.push_for}")
+    if args.push > 5000.0:
+        p.error(f"--push must be <= 5000 N, got {args.push:g}")
     if not 0 <= args.dip < 0.4:
-        p.error(f"--dip must be in [0, 0.4) m, got {args.dip}")
+        p.error(f"--dip must be in [0, 0.4) m, got {args.dip:g}")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = run_dir(args)
     np.random.seed(args.seed)
+    head = {"robot": args.robot, "backend": args.backend, "argv": argv or sys.argv[1:]}
+    return run(args, out, head, draw, user_plant)
 
-    robot = robots.load(args.robot)  # the controller's model
-    sim = backends.make(args.backend, robots.load(args.robot, plant=draw) if draw else robot, **user_plant)
-    ctrl = WholeBodyController(robot)
-    q0 = ctrl.equilibrium_configuration(robot.q_stand)  # springs loaded as at rest
-    sim.reset(q0)
-    ctrl.reset_references(q0)
-    direction = np.array([*DIRECTIONS[args.push_direction], 0.0])
-    push = backends.pulse(args.push * direction, args.push_at, args.push_for)
-    sim.set_external_force(push)
-    viewer = None
-    if args.viz:
-        import viz
 
-        viewer = viz.open_viewer(robot, args.viz)
+def run(args, out: str, head: dict, draw, user_plant) -> dict:
+    """Load the models, stand, write the results (whatever stops the run)."""
+    from tqdm import tqdm
 
-    com0 = ctrl.com.target.copy()
-    z0 = q0[2]
+    import backends
+    import robots
+    from wbc import WholeBodyController
+
+    sim = viewer = None
     series = TimeSeries()
-    ticks = int(round(args.duration / sim.control_dt))
     clock = WallClock()
     fell = False
     timing = {"pinocchio": [], "assemble": [], "solve": [], "sim": []}
-    for _ in tqdm(range(ticks), desc=f"stand {args.robot}/{args.backend}", leave=False, mininterval=1.0):
-        state = sim.measured_state()                                   # observe
-        dz, dvz, daz = com_profile(state.t, args.dip_at, args.dip)     # plan: COM reference
-        ctrl.com.set_reference(com0 + [0, 0, dz], [0, 0, dvz], [0, 0, daz])
-        res = ctrl.compute(state.q, state.v)                           # QP -> torques
-        t0 = time.perf_counter()
-        sim.step(res.tau)                                              # step the simulator
-        timing["sim"].append(time.perf_counter() - t0)
-        for k in ("pinocchio", "assemble", "solve"):
-            timing[k].append(res.timings[k])
-        tilt = tilt_deg(state.q)
-        series.add(t=state.t, q=state.q, com=ctrl.cache.com, com_ref=com0 + [0, 0, dz],
-                   height_error=state.q[2] - (z0 + dz), tilt_deg=tilt, tau=res.tau, solved=res.solved,
-                   push=push(state.t))
-        if viewer is not None:
-            viewer.update(state.t, state.q, com=ctrl.cache.com, contact_forces=contact_arrows(ctrl.cache, sim.contacts()),
-                          external_force=(state.q[:3], push(state.t)))
-        if state.q[2] < FALL_HEIGHT_FRACTION * z0 or tilt > FALL_TILT_DEG:
-            fell = True
-            logging.warning("robot fell at t = %.3f s (pelvis height %.3f m, tilt %.1f deg)", state.t, state.q[2], tilt)
-            break
+    with RunGuard() as guard:
+        guard.check()  # a signal since the folder was taken
+        robot = robots.load(args.robot)  # the controller's model
+        sim = backends.make(args.backend, robots.load(args.robot, plant=draw) if draw else robot, **user_plant)
+        ctrl = WholeBodyController(robot)
+        q0 = ctrl.equilibrium_configuration(robot.q_stand)  # springs loaded as at rest
+        sim.reset(q0)
+        ctrl.reset_references(q0)
+        direction = np.array([*DIRECTIONS[args.push_direction], 0.0])
+        push = backends.pulse(args.push * direction, args.push_at, args.push_for)
+        sim.set_external_force(push)
+        if args.viz:
+            import viz
+
+            viewer = viz.open_viewer(robot, args.viz)
+        com0 = ctrl.com.target.copy()
+        z0 = q0[2]
+        ticks = int(round(args.duration / sim.control_dt))
+        clock = WallClock()
+        guard.running(f"running {args.robot}/{args.backend}: {ticks} ticks ({args.duration:g} s) -> {out}")
+        for _ in tqdm(range(ticks), desc=f"stand {args.robot}/{args.backend}", leave=False, mininterval=1.0,
+                      disable=None):
+            guard.check()  # SIGINT/SIGTERM: stop here, between whole ticks
+            state = sim.measured_state()                                   # observe
+            dz, dvz, daz = com_profile(state.t, args.dip_at, args.dip)     # plan: COM reference
+            ctrl.com.set_reference(com0 + [0, 0, dz], [0, 0, dvz], [0, 0, daz])
+            res = ctrl.compute(state.q, state.v)                           # QP -> torques
+            t0 = time.perf_counter()
+            sim.step(res.tau)                                              # step the simulator
+            t_sim = time.perf_counter() - t0
+            tilt = tilt_deg(state.q)
+            series.add(t=state.t, q=state.q, com=ctrl.cache.com, com_ref=com0 + [0, 0, dz],
+                       height_error=state.q[2] - (z0 + dz), tilt_deg=tilt, tau=res.tau, solved=res.solved,
+                       push=push(state.t))
+            timing["sim"].append(t_sim)
+            for k in ("pinocchio", "assemble", "solve"):
+                timing[k].append(res.timings[k])
+            if viewer is not None:
+                viewer.update(state.t, state.q, com=ctrl.cache.com, contact_forces=contact_arrows(ctrl.cache, sim.contacts()),
+                              external_force=(state.q[:3], push(state.t)))
+            if state.q[2] < FALL_HEIGHT_FRACTION * z0 or tilt > FALL_TILT_DEG:
+                fell = guard.fell = True
+                logging.warning("robot fell at t = %.3f s (pelvis height %.3f m, tilt %.1f deg)", state.t, state.q[2], tilt)
+                break
     wall = clock.elapsed()
+    for closable in (sim, viewer):
+        if closable is not None:
+            closable.close()
+    if not guard.started:
+        return finish_early(out, head, guard, wall)
     arr = series.arrays()
     sim_time = float(sim.time)
+    ticks = len(arr.get("t", ()))
 
     def stats(x):
         x = np.asarray(x) * 1e6
-        return {"median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99))}
+        return {"median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99))} if len(x) else None
+
+    def worst(x):
+        return float(np.max(x)) if ticks else None
 
     summary = {
-        "robot": args.robot, "backend": args.backend, "fell": fell, "sim_time_s": sim_time, "wall_time_s": wall,
-        "realtime_factor": sim_time / wall, "ticks": len(arr["t"]), "qp_failures": int(ctrl.qp.failures),
-        "qp_solved_fraction": float(np.mean(arr["solved"])),
-        "max_height_error_m": float(np.abs(arr["height_error"]).max()),
-        "max_tilt_deg": float(arr["tilt_deg"].max()),
-        "max_com_tracking_error_m": float(np.linalg.norm(arr["com"] - arr["com_ref"], axis=1).max()),
+        **head, "fell": fell, **guard.fields(), "sim_time_s": sim_time, "wall_time_s": wall,
+        "realtime_factor": sim_time / wall if wall > 0 else 0.0, "ticks": ticks, "qp_failures": int(ctrl.qp.failures),
+        "qp_solved_fraction": float(np.mean(arr["solved"])) if ticks else None,
+        "max_height_error_m": worst(np.abs(arr["height_error"])) if ticks else None,
+        "max_tilt_deg": worst(arr["tilt_deg"]) if ticks else None,
+        "max_com_tracking_error_m": worst(np.linalg.norm(arr["com"] - arr["com_ref"], axis=1)) if ticks else None,
         "push_N": args.push, "push_direction": args.push_direction, "dip_m": args.dip,
-        "tick_timings": {k: stats(v) for k, v in timing.items()},
+        "tick_timings": {k: stats(v[:ticks]) for k, v in timing.items()},
     }
-    sim.close()
-    if viewer is not None:
-        viewer.close()
     return finish(out, summary, series, plot)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(exit_status(main()))

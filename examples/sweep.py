@@ -24,6 +24,7 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # the runs are the parallelism
     os.environ.setdefault(_var, "1")
 
+import json  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
@@ -31,11 +32,11 @@ import sys  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import TimeSeries, WallClock, finish, nonnegative_float, parser, positive_float, run_dir, write_json  # noqa: E402
+from common import (CONTROLLERS, RunGuard, TimeSeries, WallClock, exit_status, finish, nonnegative_float,  # noqa: E402
+                    nonnegative_int, parser, positive_float, positive_int, run_dir, write_json)
 from runner import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
 
-from planners import CONTROLLER_NAMES as CONTROLLERS  # noqa: E402
-from robots.randomize import FACTORS  # noqa: E402
+from robots.randomize import FACTORS  # noqa: E402  (numpy only)
 ERROR_TARGET = 0.05  # m/s
 
 
@@ -171,9 +172,10 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     p = parser("sweep", __doc__.splitlines()[0], default_duration=0.0)
-    p.add_argument("--plants", type=int, default=10, help="number of randomized plants (seeds first..first+N-1)")
-    p.add_argument("--first-plant", type=int, default=0, help="seed of the first plant")
-    p.add_argument("--plant-seeds", type=int, nargs="+", default=None, help="explicit plant seeds (instead of --plants)")
+    p.add_argument("--plants", type=nonnegative_int, default=10, help="number of randomized plants (seeds first..first+N-1)")
+    p.add_argument("--first-plant", type=nonnegative_int, default=0, help="seed of the first plant")
+    p.add_argument("--plant-seeds", type=nonnegative_int, nargs="+", default=None,
+                   help="explicit plant seeds (instead of --plants)")
     p.add_argument("--factors", default="all", help="factors drawn together, 'all' or comma-separated names")
     p.add_argument("--each-factor", action="store_true", help="run every factor alone (one group per factor)")
     p.add_argument("--plant-scale", type=nonnegative_float, default=1.0, help="scale of the randomization ranges")
@@ -184,7 +186,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--scenarios", nargs="+", default=["e1"], choices=sorted(SCENARIOS))
     p.add_argument("--plateau", type=positive_float, default=10.0, help="plateau length of the profiles, s")
     p.add_argument("--safeguards", default="on", choices=("on", "off"), help="learning safeguards (default on)")
-    p.add_argument("--jobs", type=int, default=None, help="local worker processes (default: CPU count)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="local worker processes (default: CPU count)")
     p.add_argument("--ray", nargs="?", const="__local_mode__", default=None, metavar="ADDRESS",
                    help="run on Ray: no ADDRESS = Ray's local mode (a Ray instance on this machine with --jobs CPUs), "
                         "else a cluster address ('auto', 'ray://host:10001')")
@@ -209,23 +211,48 @@ def main(argv: list[str] | None = None) -> dict:
         bad = [f for f in args.factors.split(",") if f not in FACTORS]
         if bad:
             p.error(f"unknown factor(s) {bad}; known: all, {', '.join(FACTORS)}")
+    if args.ray is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            p.error("--ray needs Ray: pip install 'stepwise[ray]' (or pip install ray)")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    out = run_dir(args)
+    # an existing sweep folder is resumed (its finished runs are kept): that is what --out is for here
+    out = run_dir(args, resume=lambda d: os.path.isfile(os.path.join(d, "report.json")) or
+                  os.path.isdir(os.path.join(d, "runs")))
     specs = make_specs(args, out)
     jobs = args.jobs or os.cpu_count() or 1
-    if args.ray is not None:
-        pool = RayPool(None if args.ray == "__local_mode__" else args.ray, jobs)
-        executor = f"ray-local:{jobs}" if args.ray == "__local_mode__" else f"ray:{args.ray}"
-    else:
-        pool, executor = LocalPool(jobs), f"local-pool:{jobs}"
     clock = WallClock()
-    status = "completed"
-    try:
-        records = run_all(specs, pool, progress=not args.no_progress)
-    except KeyboardInterrupt as exc:
-        records, status = getattr(exc, "records", []), "interrupted"
-    finally:
-        pool.close()
+    records: list[dict] = []
+    pool = None
+    executor = f"ray-local:{jobs}" if args.ray == "__local_mode__" else f"ray:{args.ray}" if args.ray else f"local-pool:{jobs}"
+    with RunGuard() as guard:
+        guard.check()  # a signal since the folder was taken
+        if args.ray is not None:
+            pool = RayPool(None if args.ray == "__local_mode__" else args.ray, jobs)
+        else:
+            pool = LocalPool(jobs)
+        # waiting on the runs: a signal stops the pool at once
+        guard.running(f"running {len(specs)} runs ({executor}) -> {out}", defer=False)
+        try:
+            records = run_all(specs, pool, progress=not args.no_progress)
+        except KeyboardInterrupt as exc:
+            records = getattr(exc, "records", [])
+            raise
+        finally:
+            pool.close()
+    status = guard.status if guard.status != "fell" else "completed"
+    if status != "completed":  # runs that wrote their folders while the pool stopped
+        seen = {r["out"] for r in records}
+        for spec in specs:
+            path = os.path.join(spec.out, "summary.json")
+            if spec.out not in seen and os.path.isfile(path):
+                try:
+                    with open(path) as fh:
+                        records.append({**json.load(fh), "labels": dict(spec.labels), "out": spec.out,
+                                        "command": spec.command()})
+                except (OSError, ValueError):
+                    pass
     wall = clock.elapsed()
     groups = report(records)
     series = TimeSeries()
@@ -238,10 +265,11 @@ def main(argv: list[str] | None = None) -> dict:
             series.add(**{f"err_{key}": e})
     sim_time = float(sum(r.get("sim_time_s") or 0.0 for r in records))
     rep = {"executor": executor, "backend": args.backend, "runs_planned": len(specs), "runs_done": len(records),
-           "status": status, "groups": groups}
+           "status": status, **({"message": guard.message} if guard.message else {}), "groups": groups}
     write_json(os.path.join(out, "report.json"), rep)
     summary = {
-        "fell": any(bool(r.get("fell")) for r in records), "status": status, "sim_time_s": sim_time,
+        "fell": any(bool(r.get("fell")) for r in records), "status": status,
+        **({"message": guard.message} if guard.message else {}), "sim_time_s": sim_time,
         "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else None,
         "ticks": int(sum(r.get("ticks") or 0 for r in records)),
         "qp_failures": int(sum(r.get("qp_failures") or 0 for r in records)),
@@ -270,4 +298,4 @@ def print_report(groups: list[dict]) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(exit_status(main()))

@@ -14,16 +14,18 @@ and velocity bias are unknown to it.
 from __future__ import annotations
 
 import logging
+import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
-from tqdm import tqdm
 
-import backends
-import planners
-import robots
-from common import (RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, finish, finite_float,
-                    nonnegative_float, parser, plant_draw, plant_options, positive_float, run_dir)
-from wbc.walking import WalkingConfig, WalkingController
+from common import (CONTROLLERS, RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, exit_status,
+                    finish, finish_early, finite_float, nonnegative_float, parser, plant_draw, plant_options,
+                    positive_float, run_dir)
+
+if TYPE_CHECKING:  # the heavy modules are imported after the command line is checked (--help is fast)
+    import planners
+    from wbc.walking import WalkingController
 
 FALL_HEIGHT = 0.55  # m: pelvis below this has fallen
 FALL_TILT_DEG = 45.0
@@ -37,32 +39,36 @@ PRESETS = {  # the two gaits of the paper's E1 (velocity tracking)
 def parse_profile(text: str) -> list[tuple[float, float, float]]:
     """``"vx:vy:seconds,..."`` -> [(vx, vy, duration)]; raises ValueError naming a bad entry."""
     if not text.strip():
-        raise ValueError("empty profile: expected vx:vy:seconds,...")
+        raise ValueError("--profile is empty: expected vx:vy:seconds,...")
     out = []
     for item in text.split(","):
         parts = item.split(":")
         try:
             vx, vy, dur = (float(p) for p in parts)
         except ValueError:
-            raise ValueError(f"bad profile entry {item!r}: expected vx:vy:seconds") from None
+            raise ValueError(f"bad profile entry {item!r} (--profile): expected vx:vy:seconds") from None
         if not all(np.isfinite([vx, vy, dur])):
-            raise ValueError(f"bad profile entry {item!r}: values must be finite")
+            raise ValueError(f"bad profile entry {item!r} (--profile): values must be finite")
         if dur <= 0:
-            raise ValueError(f"bad profile entry {item!r}: duration must be > 0")
+            raise ValueError(f"bad profile entry {item!r} (--profile): duration must be > 0")
+        if max(abs(vx), abs(vy)) > 5.0:
+            raise ValueError(f"bad profile entry {item!r} (--profile): |velocity| must be <= 5 m/s")
         out.append((vx, vy, dur))
     return out
 
 
 def parse_pushes(text: str) -> list[tuple[float, float, float, float]]:
     """``"Fx:Fy:start:seconds,..."`` -> [(Fx, Fy, start, duration)] (N, s); ValueError names a bad entry."""
+    if not text.strip():
+        raise ValueError("--push is empty: expected Fx:Fy:start:seconds,...")
     out = []
     for item in text.split(","):
         try:
             fx, fy, t0, dur = (float(x) for x in item.split(":"))
         except ValueError:
-            raise ValueError(f"bad push {item!r}: expected Fx:Fy:start:seconds") from None
+            raise ValueError(f"bad --push {item!r}: expected Fx:Fy:start:seconds") from None
         if not all(np.isfinite([fx, fy, t0, dur])) or t0 < 0 or dur <= 0:
-            raise ValueError(f"bad push {item!r}: forces finite, start >= 0 s, duration > 0 s")
+            raise ValueError(f"bad --push {item!r}: forces finite, start >= 0 s, duration > 0 s")
         out.append((fx, fy, t0, dur))
     return out
 
@@ -80,6 +86,8 @@ def parse_drag(text: str) -> tuple[float, float]:
 
 def pelvis_force(drag: tuple[float, float] | None, pushes: list, ramp_start: float):
     """The pelvis force profile ``t -> (3,)``: a drag ramped in over 5 s plus push pulses (None: none)."""
+    import backends
+
     parts = []
     if drag is not None and any(drag):
         parts.append(backends.ramp([drag[0], drag[1], 0.0], 5.0, start=ramp_start))
@@ -180,7 +188,7 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
     plt.close(fig)
 
 
-def predicted_world_state(walker: WalkingController) -> np.ndarray:
+def predicted_world_state(walker: "WalkingController") -> np.ndarray:
     """(6,) S2S predicted pre-impact COM state in the world: [position, velocity]."""
     sole = walker.cache.placement(walker.sole[walker.clock.stance.value]).translation
     c, s = np.cos(walker.heading), np.sin(walker.heading)
@@ -190,18 +198,18 @@ def predicted_world_state(walker: WalkingController) -> np.ndarray:
     return np.array([sole[0] + p[0], sole[1] + p[1], sole[2] + walker.config.z0, v[0], v[1], 0.0])
 
 
-def model_vector(model: planners.S2SModel) -> np.ndarray:
+def model_vector(model: "planners.S2SModel") -> np.ndarray:
     return np.concatenate([model.A.ravel(), model.B, model.C])
 
 
 def main(argv: list[str] | None = None) -> dict:
     p = parser("walk", __doc__.splitlines()[0], default_duration=0.0)
-    p.add_argument("--controller", default="adaptive-state", choices=planners.CONTROLLER_NAMES,
+    p.add_argument("--controller", default="adaptive-state", choices=CONTROLLERS,
                    help="stepping controller (default %(default)s)")
     p.add_argument("--preset", default="sagittal", choices=sorted(PRESETS), help="gait and profile of E1")
     p.add_argument("--profile", default=None, help="velocity plateaus vx:vy:seconds,... (default: the preset's)")
-    p.add_argument("--T", dest="t_ssp", type=float, default=None, help="step (single support) time, s")
-    p.add_argument("--z0", type=float, default=None, help="COM height, m")
+    p.add_argument("--T", dest="t_ssp", type=positive_float, default=None, help="step (single support) time, s")
+    p.add_argument("--z0", type=positive_float, default=None, help="COM height, m")
     p.add_argument("--gamma", type=positive_float, default=0.2, help="adaptation gain (Gamma = gamma I)")
     p.add_argument("--dead-zone", type=nonnegative_float, nargs=2, default=(0.0, 0.0), metavar=("P", "V"),
                    help="state-tracking dead zone on the prediction error (m, m/s)")
@@ -225,10 +233,19 @@ def main(argv: list[str] | None = None) -> dict:
     z0 = preset["z0"] if args.z0 is None else args.z0
     try:
         plateaus = parse_profile(preset["profile"] if args.profile is None else args.profile)
-        drag = parse_drag(args.drag) if args.drag else None
-        pushes = parse_pushes(args.push) if args.push else []
+        drag = parse_drag(args.drag) if args.drag is not None else None
+        pushes = parse_pushes(args.push) if args.push is not None else []
         if abs(args.slope) >= 0.5:
             raise ValueError(f"--slope must be within (-0.5, 0.5) rad, got {args.slope}")
+        if abs(args.velocity_bias) > 5.0:
+            raise ValueError(f"--velocity-bias must be within [-5, 5] m/s, got {args.velocity_bias}")
+        if args.payload > 1000.0:
+            raise ValueError(f"--payload must be <= 1000 kg, got {args.payload}")
+        if args.leg_scale > 100.0:
+            raise ValueError(f"--leg-scale must be <= 100, got {args.leg_scale}")
+        import planners
+        from wbc.walking import WalkingConfig
+
         cfg = WalkingConfig(controller=args.controller, t_ssp=t_ssp, z0=z0, gamma=args.gamma,
                             dead_zone=tuple(args.dead_zone), z_neg=args.z_neg,
                             impact_time=args.impact_time, gain=args.gain,
@@ -243,30 +260,45 @@ def main(argv: list[str] | None = None) -> dict:
         p.error("--payload and --leg-scale change stepwise's generated plant; with --plant edit your file instead")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = run_dir(args)
+    head = {"robot": args.robot, "backend": args.backend, "controller": args.controller, "argv": argv or sys.argv[1:]}
+    return run(args, out, head, cfg, plateaus, drag, pushes, draw, user_plant)
 
-    plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale, plant=draw)
-    nominal = robots.load(args.robot)  # the controller's model: disturbances are unknown to it
-    sim = backends.make(args.backend, plant, slope=args.slope, **user_plant)
-    walker = WalkingController(nominal, cfg)
-    sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
-    sim.set_external_force(pelvis_force(drag, pushes, cfg.settle_time + cfg.launch_time))
-    profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
-    duration = args.duration or float(profile.ends[-1])
-    viewer = None
-    if args.viz:
-        import viz
 
-        viewer = viz.open_viewer(nominal, args.viz)
-        if viewer is not None:
-            viewer.set_floor(args.slope)
+def run(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_plant) -> dict:
+    """Load the models, walk, write the results (whatever stops the walk)."""
+    from tqdm import tqdm
 
+    import backends
+    import robots
+    from wbc.walking import WalkingController
+
+    sim = viewer = None
     series = TimeSeries()
-    feet = nominal.feet
     fell, n_recorded = False, 0
     clock = WallClock()
     with RunGuard() as guard:
-        for _ in tqdm(range(int(round(duration / sim.control_dt))), desc=f"walk {args.controller}/{args.backend}",
+        guard.check()  # a signal since the folder was taken
+        plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale, plant=draw)
+        nominal = robots.load(args.robot)  # the controller's model: disturbances are unknown to it
+        sim = backends.make(args.backend, plant, slope=args.slope, **user_plant)
+        walker = WalkingController(nominal, cfg)
+        sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
+        sim.set_external_force(pelvis_force(drag, pushes, cfg.settle_time + cfg.launch_time))
+        profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
+        duration = args.duration or float(profile.ends[-1])
+        if args.viz:
+            import viz
+
+            viewer = viz.open_viewer(nominal, args.viz)
+            if viewer is not None:
+                viewer.set_floor(args.slope)
+        feet = nominal.feet
+        clock = WallClock()
+        ticks = int(round(duration / sim.control_dt))
+        guard.running(f"running {args.controller} on {args.robot}/{args.backend}: {ticks} ticks ({duration:g} s) -> {out}")
+        for _ in tqdm(range(ticks), desc=f"walk {args.controller}/{args.backend}",
                       leave=False, mininterval=2.0, disable=None):
+            guard.check()  # SIGINT/SIGTERM: stop here, between whole ticks
             state = sim.measured_state()                                            # observe
             contacts = sim.contacts()
             foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in feet.items()}
@@ -276,16 +308,16 @@ def main(argv: list[str] | None = None) -> dict:
             res = walker.update(state.t, state.q, state.v, foot_force, tuple(v_cmd))  # plan + QP
             sim.step(res.tau)                                                       # simulate
             true = sim.state()
+            predicted = predicted_world_state(walker)
             series.add(t=state.t, q=true.q, com=walker.cache.com, v_cmd=v_cmd, u_cmd=walker.u_cmd, solved=res.solved,
-                       x_sagittal=walker.x_now[0], x_lateral=walker.x_now[1])
+                       x_sagittal=walker.x_now[0], x_lateral=walker.x_now[1], swing_ref=walker.swing_ref,
+                       target_foothold=walker.swing_target, predicted_state=predicted)
             for s in walker.steps[n_recorded:]:
                 series.add(step_t=s.t, step_u_cmd=s.u_cmd, step_u_actual=s.u_actual, step_foothold=s.foothold,
                            step_x_sagittal=s.x_sagittal, step_x_lateral=s.x_lateral,
                            step_theta_sagittal=model_vector(walker.stepping.sagittal.model(s.stance)),
                            step_theta_lateral=model_vector(walker.stepping.lateral.model(s.stance)))
             n_recorded = len(walker.steps)
-            predicted = predicted_world_state(walker)
-            series.add(swing_ref=walker.swing_ref, target_foothold=walker.swing_target, predicted_state=predicted)
             if viewer is not None:
                 viewer.update(state.t, true.q, com=walker.cache.com, footholds=[s.foothold for s in walker.steps[-8:]],
                               target_foothold=walker.swing_target, swing_ref=walker.swing_ref,
@@ -299,13 +331,18 @@ def main(argv: list[str] | None = None) -> dict:
                                 true.t, height, tilt)
                 break
     wall = clock.elapsed()
+    for closable in (sim, viewer):
+        if closable is not None:
+            closable.close()
+    if not guard.started:
+        return finish_early(out, head, guard, wall)
     sim_time = float(sim.time)
     plateaus_out = plateau_velocities(walker.steps, profile)
     summary = {
-        "robot": args.robot, "backend": args.backend, "controller": args.controller, "fell": fell, **guard.fields(),
-        "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall,
-        "ticks": len(series.columns["t"]), "qp_failures": int(walker.wbc.qp.failures),
-        "t_ssp": t_ssp, "z0": z0, "impact_time": args.impact_time, "gain": args.gain,
+        **head, "fell": fell, **guard.fields(),
+        "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else 0.0,
+        "ticks": len(series.columns.get("t", [])), "qp_failures": int(walker.wbc.qp.failures),
+        "t_ssp": cfg.t_ssp, "z0": cfg.z0, "impact_time": args.impact_time, "gain": args.gain,
         "mean_step_duration_s": float(np.mean(np.diff([s.t for s in walker.steps]))) if len(walker.steps) > 1 else None, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
         "slope_rad": args.slope, "drag": args.drag, "push": args.push, "velocity_bias": args.velocity_bias,
         "plant": None if draw is None else draw.to_dict(), "plant_file": args.plant, "plant_map": args.plant_map,
@@ -315,9 +352,6 @@ def main(argv: list[str] | None = None) -> dict:
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,
         "plateaus": plateaus_out,
     }
-    sim.close()
-    if viewer is not None:
-        viewer.close()
     summary = finish(out, summary, series, plot)
     for pl in plateaus_out:
         print(f"  plateau {pl['commanded']}: measured {pl['measured']} error {pl['error']}")
@@ -325,4 +359,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(exit_status(main()))

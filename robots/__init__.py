@@ -7,17 +7,42 @@
 
 from __future__ import annotations
 
-from .build import Variant, build_model, cache_root
-from .description import RobotDescription
-from .model import RobotModel, pinocchio_from_urdf
-from .randomize import FACTORS, PlantDraw, RandomizationRanges, draw_plant
+import importlib
+from typing import TYPE_CHECKING
+
+from .cache import cache_root
+
+if TYPE_CHECKING:
+    from .build import Variant, build_model
+    from .description import RobotDescription
+    from .model import RobotModel, pinocchio_from_urdf
+    from .randomize import FACTORS, PlantDraw, RandomizationRanges, draw_plant
 
 __all__ = ["load", "known_robots", "RobotModel", "RobotDescription", "Variant", "cache_root",
            "pinocchio_from_urdf", "draw_plant", "PlantDraw", "RandomizationRanges", "FACTORS"]
 
+#: names imported on first use (Pinocchio takes a second to import: ``import robots`` does not)
+_LAZY = {"Variant": "build", "build_model": "build", "RobotDescription": "description", "RobotModel": "model",
+         "pinocchio_from_urdf": "model", "FACTORS": "randomize", "PlantDraw": "randomize",
+         "RandomizationRanges": "randomize", "draw_plant": "randomize"}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'robots' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 def _load_cassie(variant: Variant) -> RobotModel:
     from . import cassie
+    from .build import build_model
 
     desc = cassie.build_description()
     base = cassie.description_dir()
@@ -28,6 +53,7 @@ def _load_cassie(variant: Variant) -> RobotModel:
 
 def _load_g1(variant: Variant) -> RobotModel:
     from . import g1
+    from .build import build_model
 
     return build_model(g1.build_description(), [g1.urdf_path()], variant, stand_free_joints=g1.STAND_FREE_JOINTS,
                        leg_patterns=g1.LEG_SCALE_PATTERNS)
@@ -52,10 +78,19 @@ def load(name: str, payload_mass: float = 0.0, payload_offset: tuple[float, floa
         leg_mass_scale: factor on the mass and inertia of the leg links.
         plant: a randomized plant drawn by :func:`draw_plant` (for this robot's description).
     """
-    if name not in _LOADERS:
+    if not isinstance(name, str) or name not in _LOADERS:
         raise ValueError(f"unknown robot {name!r}; known robots: {', '.join(known_robots())}")
+    for arg, value in (("payload_mass", payload_mass), ("leg_mass_scale", leg_mass_scale)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
+            raise ValueError(f"bad variant of {name!r}: {arg} must be a number, got {value!r}")
     try:
-        variant = Variant(float(payload_mass), tuple(float(x) for x in payload_offset), float(leg_mass_scale), plant)
+        offset = tuple(float(x) for x in payload_offset)
+    except (TypeError, ValueError):
+        raise ValueError(f"bad variant of {name!r}: payload_offset must be 3 numbers, got {payload_offset!r}") from None
+    from .build import Variant
+
+    try:  # Variant checks every value (finite, in range) before anything is built
+        variant = Variant(float(payload_mass), offset, float(leg_mass_scale), plant)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"bad variant of {name!r}: {exc}") from None
     return _LOADERS[name](variant)
