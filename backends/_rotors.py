@@ -113,9 +113,18 @@ def urdf_with_rotors(urdf_path: str, drives: list[tuple[str, float, float]], out
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, f"{os.path.splitext(os.path.basename(urdf_path))[0]}-rotors-{key}.urdf")
-    if not os.path.isfile(path):
+    if not _holds(path, text):  # missing, or damaged (truncated): written again
         tmp = f"{path}.tmp{os.getpid()}"
         with open(tmp, "w") as fh:
             fh.write(text)
         os.replace(tmp, path)
     return path, rotors
+
+
+def _holds(path: str, text: str) -> bool:
+    """Whether the file at ``path`` holds exactly ``text``."""
+    try:
+        with open(path) as fh:
+            return fh.read() == text
+    except (OSError, UnicodeDecodeError):
+        return False
