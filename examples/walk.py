@@ -181,7 +181,8 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
     ax[4].set_ylabel("m")
     ax[4].set_xlabel("time (s)")
     for a in ax:
-        a.legend(fontsize=7, ncol=4)
+        if a.get_legend_handles_labels()[0]:  # no steps yet: nothing to label
+            a.legend(fontsize=7, ncol=4)
         a.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=80)

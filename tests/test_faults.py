@@ -279,6 +279,19 @@ def test_damaged_cache_entries_are_regenerated_with_one_line(tmp_path, monkeypat
         with open(stand) as fh:
             assert fh.read() == pose, what
         np.testing.assert_allclose(again.q_stand, good.q_stand)
+    # PyBullet's rotor URDF (a cache file of the backend) is rewritten when damaged too
+    import glob
+
+    import backends
+
+    backends.make("pybullet", good).close()
+    (rotors,) = glob.glob(os.path.join(str(tmp_path / "cache"), "backends", "*-rotors-*.urdf"))
+    size = os.path.getsize(rotors)
+    open(rotors, "r+").truncate(size // 2)
+    sim = backends.make("pybullet", good)
+    sim.step(np.zeros(sim.nu))
+    sim.close()
+    assert os.path.getsize(rotors) == size
 
 
 def test_cache_key_includes_where_the_meshes_are():
