@@ -18,7 +18,7 @@ import numpy as np
 
 from common import (RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, exit_status, finish,
                     finish_early, finite_float, nonnegative_float, parser, plant_draw, plant_options, positive_float,
-                    run_dir)
+                    release_folder, run_dir)
 
 FALL_HEIGHT_FRACTION = 0.7  # pelvis below 70 % of its standing height: fallen
 FALL_TILT_DEG = 45.0
@@ -85,7 +85,10 @@ def main(argv: list[str] | None = None) -> dict:
     out = run_dir(args)
     np.random.seed(args.seed)
     head = {"robot": args.robot, "backend": args.backend, "argv": argv or sys.argv[1:]}
-    return run(args, out, head, draw, user_plant)
+    try:
+        return run(args, out, head, draw, user_plant)
+    finally:
+        release_folder(out)  # (done by finish; again here in case a bug escaped before it)
 
 
 def run(args, out: str, head: dict, draw, user_plant) -> dict:

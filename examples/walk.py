@@ -21,7 +21,7 @@ import numpy as np
 
 from common import (CONTROLLERS, RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, exit_status,
                     finish, finish_early, finite_float, nonnegative_float, parser, plant_draw, plant_options,
-                    positive_float, run_dir)
+                    positive_float, release_folder, run_dir)
 
 if TYPE_CHECKING:  # the heavy modules are imported after the command line is checked (--help is fast)
     import planners
@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # the heavy modules are imported after the command line is ch
 
 FALL_HEIGHT = 0.55  # m: pelvis below this has fallen
 FALL_TILT_DEG = 45.0
+MAX_FORCE = 5000.0  # N: the largest push or drag accepted (Cassie weighs 330 N)
 WINDOW = 3.0  # s: velocities are measured over the last 3 s of each plateau
 PRESETS = {  # the two gaits of the paper's E1 (velocity tracking)
     "sagittal": dict(t_ssp=0.3, z0=0.75, profile="0:0:10,0.5:0:10,1.0:0:10,0:0.3:10"),
@@ -67,8 +68,9 @@ def parse_pushes(text: str) -> list[tuple[float, float, float, float]]:
             fx, fy, t0, dur = (float(x) for x in item.split(":"))
         except ValueError:
             raise ValueError(f"bad --push {item!r}: expected Fx:Fy:start:seconds") from None
-        if not all(np.isfinite([fx, fy, t0, dur])) or t0 < 0 or dur <= 0:
-            raise ValueError(f"bad --push {item!r}: forces finite, start >= 0 s, duration > 0 s")
+        if not all(np.isfinite([fx, fy, t0, dur])) or t0 < 0 or dur <= 0 or max(abs(fx), abs(fy)) > MAX_FORCE:
+            raise ValueError(f"bad --push {item!r}: forces finite and within +-{MAX_FORCE:g} N, start >= 0 s, "
+                             "duration > 0 s")
         out.append((fx, fy, t0, dur))
     return out
 
@@ -79,8 +81,8 @@ def parse_drag(text: str) -> tuple[float, float]:
         fx, fy = (float(x) for x in text.split(":"))
     except ValueError:
         raise ValueError(f"bad --drag {text!r}: expected Fx:Fy (N)") from None
-    if not np.isfinite([fx, fy]).all():
-        raise ValueError(f"bad --drag {text!r}: forces must be finite")
+    if not np.isfinite([fx, fy]).all() or max(abs(fx), abs(fy)) > MAX_FORCE:
+        raise ValueError(f"bad --drag {text!r}: forces must be finite and within +-{MAX_FORCE:g} N")
     return fx, fy
 
 
@@ -236,6 +238,8 @@ def main(argv: list[str] | None = None) -> dict:
         plateaus = parse_profile(preset["profile"] if args.profile is None else args.profile)
         drag = parse_drag(args.drag) if args.drag is not None else None
         pushes = parse_pushes(args.push) if args.push is not None else []
+        if t_ssp > 2.0 or z0 > 2.0:
+            raise ValueError(f"--T and --z0 must be at most 2 (s, m), got {t_ssp:g} and {z0:g}")
         if abs(args.slope) >= 0.5:
             raise ValueError(f"--slope must be within (-0.5, 0.5) rad, got {args.slope}")
         if abs(args.velocity_bias) > 5.0:
@@ -262,7 +266,10 @@ def main(argv: list[str] | None = None) -> dict:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = run_dir(args)
     head = {"robot": args.robot, "backend": args.backend, "controller": args.controller, "argv": argv or sys.argv[1:]}
-    return run(args, out, head, cfg, plateaus, drag, pushes, draw, user_plant)
+    try:
+        return run(args, out, head, cfg, plateaus, drag, pushes, draw, user_plant)
+    finally:
+        release_folder(out)  # (done by finish; again here in case a bug escaped before it)
 
 
 def run(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_plant) -> dict:
