@@ -42,7 +42,7 @@ def walking_wbc_config() -> WbcConfig:
     """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
     return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0), contact_kd=100.0,
                      swing_foot=Gains(300.0, 35.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
-                     posture=Gains(50.0, 10.0, 0.02), leg_yaw=Gains(200.0, 25.0, 1.0))
+                     posture=Gains(50.0, 10.0, 0.02), leg_yaw=Gains(200.0, 25.0, 0.2))
 
 
 @dataclass
