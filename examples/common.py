@@ -170,7 +170,7 @@ def plant_draw(args: argparse.Namespace, p: argparse.ArgumentParser, robot_desc=
 
     try:
         if robot_desc is None:  # the draw is for the robot the run simulates
-            robot_desc = robots.description(args.robot)
+            robot_desc = robots.nominal_description(args.robot)
         ranges = robots.RandomizationRanges().scaled(args.plant_scale)
         return robots.draw_plant(args.plant_seed, robot_desc, factors=args.plant_factors, ranges=ranges)
     except ValueError as err:

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from .model import RobotModel, pinocchio_from_urdf
     from .randomize import FACTORS, PlantDraw, RandomizationRanges, draw_plant
 
-__all__ = ["load", "known_robots", "description", "RobotModel", "RobotDescription", "Variant", "cache_root",
+__all__ = ["load", "known_robots", "nominal_description", "RobotModel", "RobotDescription", "Variant", "cache_root",
            "pinocchio_from_urdf", "draw_plant", "PlantDraw", "RandomizationRanges", "FACTORS"]
 
 #: names imported on first use (Pinocchio takes a second to import: ``import robots`` does not)
@@ -62,7 +62,7 @@ def _load_g1(variant: Variant) -> RobotModel:
 _LOADERS = {"cassie": _load_cassie, "g1": _load_g1}
 
 
-def description(name: str) -> RobotDescription:
+def nominal_description(name: str) -> RobotDescription:
     """The nominal :class:`RobotDescription` of robot ``name`` (read from its sources; no model is built)."""
     if not isinstance(name, str) or name not in _LOADERS:
         raise ValueError(f"unknown robot {name!r}; known robots: {', '.join(known_robots())}")
