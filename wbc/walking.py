@@ -42,7 +42,7 @@ def walking_wbc_config() -> WbcConfig:
     """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
     return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0), contact_kd=100.0,
                      swing_foot=Gains(300.0, 35.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
-                     posture=Gains(50.0, 10.0, 0.02), leg_yaw=Gains(200.0, 25.0, 0.2))
+                     posture=Gains(50.0, 10.0, 0.02), leg_yaw=Gains(200.0, 25.0, 0.2))  # weights: see WalkingConfig
 
 
 @dataclass
@@ -91,6 +91,9 @@ class WalkingConfig:
     # the heading, the swing leg's turns the swing foot to it; references stay this far (rad)
     # inside the joint range, so a yaw error never pins a hip at its limit.
     yaw_limit_margin: float = 0.05
+    # their weights in the QP (the task's gains come from wbc.leg_yaw)
+    stance_yaw_weight: float = 0.2
+    swing_yaw_weight: float = 1.0
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
     settle_time: float = 0.5
@@ -130,6 +133,7 @@ class WalkingConfig:
             "z0": (0.0, False), "t_ssp": (0.0, False), "gamma": (0.0, False), "z_max": (0.0, False),
             "step_width": (0.0, True), "touchdown_force": (0.0, True), "min_impact_phase": (0.0, False),
             "max_step_phase": (1.0, True), "step_freeze_phase": (0.0, True), "yaw_limit_margin": (0.0, True),
+            "stance_yaw_weight": (0.0, True), "swing_yaw_weight": (0.0, True),
             "settle_time": (0.0, True), "launch_time": (0.0, True), "z_neg": (None, True), "launch_offset": (None, True),
         }
         for name, (low, closed) in ranges.items():
@@ -396,8 +400,10 @@ class WalkingController:
         for k, (foot, (_, sign)) in enumerate(self.wbc.leg_yaw_joints.items()):
             if foot == stance.value:
                 delta = wrap_angle(base_yaw - base_heading)
+                task.weight[k] = self.config.stance_yaw_weight
             else:
                 delta = wrap_angle(swing_heading - self._foot_yaw(foot))
+                task.weight[k] = self.config.swing_yaw_weight
             task.target[k] = q[task.iq[k]] + sign * delta
         np.clip(task.target, self._yaw_lo, self._yaw_hi, out=task.target)
 
