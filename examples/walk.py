@@ -31,30 +31,39 @@ FALL_HEIGHT = 0.55  # m: pelvis below this has fallen
 FALL_TILT_DEG = 45.0
 MAX_FORCE = 5000.0  # N: the largest push or drag accepted (Cassie weighs 330 N)
 WINDOW = 3.0  # s: velocities are measured over the last 3 s of each plateau
+MAX_YAW_RATE = 2.0  # rad/s: the largest yaw-rate command accepted
+YAW_ACCEL = 1.0  # rad/s^2: rate limit of the yaw-rate command
 PRESETS = {  # the two gaits of the paper's E1 (velocity tracking)
     "sagittal": dict(t_ssp=0.3, z0=0.75, profile="0:0:10,0.5:0:10,1.0:0:10,0:0.3:10"),
     "lateral": dict(t_ssp=0.4, z0=0.65, profile="0:0:10,0:0.2:10,0:0.4:10"),
 }
 
 
-def parse_profile(text: str) -> list[tuple[float, float, float]]:
-    """``"vx:vy:seconds,..."`` -> [(vx, vy, duration)]; raises ValueError naming a bad entry."""
+def parse_profile(text: str) -> list[tuple[float, float, float, float]]:
+    """``"vx:vy:seconds,..."`` or ``"vx:vy:wz:seconds,..."`` (m/s, m/s, rad/s, s; the two forms
+    may be mixed, wz = 0 in the first) -> [(vx, vy, wz, duration)]; ValueError names a bad entry."""
     if not text.strip():
-        raise ValueError("--profile is empty: expected vx:vy:seconds,...")
+        raise ValueError("--profile is empty: expected vx:vy:seconds or vx:vy:wz:seconds entries")
     out = []
     for item in text.split(","):
         parts = item.split(":")
         try:
-            vx, vy, dur = (float(p) for p in parts)
+            if len(parts) not in (3, 4):
+                raise ValueError
+            values = [float(x) for x in parts]
         except ValueError:
-            raise ValueError(f"bad profile entry {item!r} (--profile): expected vx:vy:seconds") from None
-        if not all(np.isfinite([vx, vy, dur])):
+            raise ValueError(f"bad profile entry {item!r} (--profile): expected vx:vy:seconds or vx:vy:wz:seconds") \
+                from None
+        vx, vy, wz, dur = values if len(values) == 4 else (values[0], values[1], 0.0, values[2])
+        if not all(np.isfinite([vx, vy, wz, dur])):
             raise ValueError(f"bad profile entry {item!r} (--profile): values must be finite")
         if dur <= 0:
             raise ValueError(f"bad profile entry {item!r} (--profile): duration must be > 0")
         if max(abs(vx), abs(vy)) > 5.0:
             raise ValueError(f"bad profile entry {item!r} (--profile): |velocity| must be <= 5 m/s")
-        out.append((vx, vy, dur))
+        if abs(wz) > MAX_YAW_RATE:
+            raise ValueError(f"bad profile entry {item!r} (--profile): |wz| must be <= {MAX_YAW_RATE:g} rad/s")
+        out.append((vx, vy, wz, dur))
     return out
 
 
@@ -102,43 +111,70 @@ def pelvis_force(drag: tuple[float, float] | None, pushes: list, ramp_start: flo
 
 
 class VelocityProfile:
-    """Plateaus of commanded (vx, vy) after ``t0``, changed at a limited rate (m/s^2)."""
+    """Plateaus of commanded ``(vx, vy, wz)`` after ``t0``, changed at a limited rate (``rate``
+    m/s^2 for the velocities, ``yaw_rate`` rad/s^2 for wz).
 
-    def __init__(self, plateaus: list[tuple[float, float, float]], t0: float, rate: float) -> None:
-        self.plateaus, self.t0, self.rate = plateaus, t0, rate
-        self.ends = t0 + np.cumsum([p[2] for p in plateaus])
-        self.cmd = np.zeros(2)
+    ``plateaus``: ``(vx, vy, wz, seconds)`` entries (``(vx, vy, seconds)`` ones mean wz = 0).
+    """
+
+    def __init__(self, plateaus: list[tuple], t0: float, rate: float, yaw_rate: float = YAW_ACCEL) -> None:
+        self.plateaus = [tuple(p) if len(p) == 4 else (p[0], p[1], 0.0, p[2]) for p in plateaus]
+        self.t0, self.rate, self.yaw_rate = t0, rate, yaw_rate
+        self.ends = t0 + np.cumsum([p[3] for p in self.plateaus])
+        self.cmd = np.zeros(3)
 
     def target(self, t: float) -> np.ndarray:
         if t < self.t0:
-            return np.zeros(2)
+            return np.zeros(3)
         k = min(int(np.searchsorted(self.ends, t, side="right")), len(self.plateaus) - 1)
-        return np.array(self.plateaus[k][:2])
+        return np.array(self.plateaus[k][:3])
 
-    def __call__(self, t: float, dt: float) -> np.ndarray:
-        step = self.target(t) - self.cmd
-        self.cmd += np.clip(step, -self.rate * dt, self.rate * dt)
+    def __call__(self, t: float, dt: float, state=None) -> np.ndarray:
+        """The command (3,) at ``t``, ``dt`` after the last call (``state``: unused here; a path
+        follower reads the robot's pose from it)."""
+        limit = np.array([self.rate, self.rate, self.yaw_rate]) * dt
+        self.cmd += np.clip(self.target(t) - self.cmd, -limit, limit)
         return self.cmd.copy()
 
 
-def plateau_velocities(steps, profile: VelocityProfile) -> list[dict]:
-    """Mean velocity from foot placement over the last WINDOW s of each completed plateau.
+def heading_frame_velocity(steps) -> np.ndarray | None:
+    """(2,) mean velocity from foot placement over ``steps`` (touchdowns in order), in the heading
+    frame: each same-foot period ``i -> i + 2`` (a whole P2 period) rotated into the mean heading
+    of its two steps; the sum of the displacements over the sum of the periods (None: < 3 steps)."""
+    if len(steps) < 3:
+        return None
+    dist, time = np.zeros(2), 0.0
+    for a, m, b in zip(steps[:-2], steps[1:-1], steps[2:]):
+        yaw = m.heading + 0.5 * float(np.angle(np.exp(1j * (b.heading - m.heading))))
+        c, s = np.cos(yaw), np.sin(yaw)
+        d = b.foothold[:2] - a.foothold[:2]
+        dist += (c * d[0] + s * d[1], -s * d[0] + c * d[1])
+        time += b.t - a.t
+    return dist / time if time > 0 else None
 
-    Uses the displacement between touchdowns of the same foot (a whole P2 period), in the
-    world frame (the gait keeps its initial heading).
+
+def plateau_velocities(steps, profile: VelocityProfile) -> list[dict]:
+    """Mean velocity from foot placement over the last WINDOW s of each completed plateau, in
+    the heading frame, and the yaw rate of the base over the same window.
+
+    Velocity: :func:`heading_frame_velocity` of the touchdowns in the window; yaw rate: the
+    base yaw at the touchdowns, unwrapped, first to last, over the time.
     """
     out = []
     start = profile.t0
-    for (vx, vy, _), end in zip(profile.plateaus, profile.ends):
-        entry = {"commanded": [vx, vy], "measured": None, "error": None, "window_s": [end - WINDOW, end]}
+    for (vx, vy, wz, _), end in zip(profile.plateaus, profile.ends):
+        entry = {"commanded": [vx, vy], "measured": None, "error": None, "window_s": [end - WINDOW, end],
+                 "commanded_yaw_rate": wz, "yaw_rate": None, "yaw_rate_error": None}
         sel = [s for s in steps if end - WINDOW <= s.t <= end]
         if len(sel) >= 3 and end - WINDOW >= start:
-            first = sel[0]
-            last = next(s for s in reversed(sel) if s.stance == first.stance)
-            if last.t > first.t:
-                v = (last.foothold[:2] - first.foothold[:2]) / (last.t - first.t)
+            span = sel[-1].t - sel[0].t
+            v = heading_frame_velocity(sel)
+            if v is not None and span > 0:
                 entry["measured"] = v.tolist()
                 entry["error"] = (v - [vx, vy]).tolist()
+                yaw = np.unwrap([s.base_yaw for s in sel])
+                entry["yaw_rate"] = float((yaw[-1] - yaw[0]) / span)
+                entry["yaw_rate_error"] = entry["yaw_rate"] - wz
         out.append(entry)
         start = end
     return out
@@ -175,7 +211,14 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
         for row, key in ((2, "step_theta_sagittal"), (3, "step_theta_lateral")):
             for k, name in enumerate(names):  # lateral: the model of the stance that ended
                 ax[row].plot(st, series[key][:, k], label=name)
-    ax[0].set_ylabel("velocity (m/s)")
+    if np.any(series["v_cmd"][:, 2:] != 0) if series["v_cmd"].shape[1] > 2 else False:  # a turning gait
+        q = series["q"]
+        yaw = np.unwrap(np.arctan2(2 * (q[:, 6] * q[:, 5] + q[:, 3] * q[:, 4]), 1 - 2 * (q[:, 4] ** 2 + q[:, 5] ** 2)))
+        rate = np.gradient(yaw, t) if len(t) > 1 else np.zeros_like(t)
+        k = max(len(t) // 2000, 1)
+        ax[0].plot(t, series["v_cmd"][:, 2], "k-.", label="commanded wz (rad/s)")
+        ax[0].plot(t[::k], np.convolve(rate, np.ones(300) / 300, "same")[::k], label="actual wz (rad/s, 0.3 s mean)")
+    ax[0].set_ylabel("velocity (m/s), yaw rate (rad/s)")
     ax[1].set_ylabel("step size (m)")
     ax[2].set_ylabel("sagittal S2S model")
     ax[3].set_ylabel("lateral S2S model (per stance)")
@@ -193,7 +236,7 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
 
 def predicted_world_state(walker: "WalkingController") -> np.ndarray:
     """(6,) S2S predicted pre-impact COM state in the world: [position, velocity]."""
-    sole = walker.cache.placement(walker.sole[walker.clock.stance.value]).translation
+    sole = walker.pivot_position(walker.clock.stance.value)  # the origin of the S2S state
     c, s = np.cos(walker.heading), np.sin(walker.heading)
     rot = np.array([[c, -s], [s, c]])
     p = rot @ walker.x_pre[:, 0]
@@ -210,7 +253,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--controller", default="adaptive-state", choices=CONTROLLERS,
                    help="stepping controller (default %(default)s)")
     p.add_argument("--preset", default="sagittal", choices=sorted(PRESETS), help="gait and profile of E1")
-    p.add_argument("--profile", default=None, help="velocity plateaus vx:vy:seconds,... (default: the preset's)")
+    p.add_argument("--profile", default=None, help="velocity plateaus vx:vy:seconds or vx:vy:wz:seconds (m/s, rad/s, s), "
+                   "comma-separated (default: the preset's)")
     p.add_argument("--T", dest="t_ssp", type=positive_float, default=None, help="step (single support) time, s")
     p.add_argument("--z0", type=positive_float, default=None, help="COM height, m")
     p.add_argument("--gamma", type=positive_float, default=0.2, help="adaptation gain (Gamma = gamma I)")
@@ -266,14 +310,35 @@ def main(argv: list[str] | None = None) -> dict:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = run_dir(args)
     head = {"robot": args.robot, "backend": args.backend, "controller": args.controller, "argv": argv or sys.argv[1:]}
+    profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
     try:
-        return run(args, out, head, cfg, plateaus, drag, pushes, draw, user_plant)
+        return run(args, out, head, cfg, profile, drag, pushes, draw, user_plant)
     finally:
         release_folder(out)  # (done by finish; again here in case a bug escaped before it)
 
 
-def run(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_plant) -> dict:
-    """Load the models, walk, write the results (whatever stops the walk)."""
+def plateau_summary(walker: "WalkingController", profile: VelocityProfile) -> dict:
+    """What walk.py measures: the velocity (and yaw rate) of each plateau, and the heading."""
+    return {"plateaus": plateau_velocities(walker.steps, profile), **heading_summary(walker)}
+
+
+def heading_summary(walker: "WalkingController") -> dict:
+    """The commanded and measured final base heading (rad) and their difference."""
+    yaw = walker.steps[-1].base_yaw if walker.steps else walker.base_heading
+    yaws = np.unwrap([s.base_yaw for s in walker.steps]) if walker.steps else np.array([yaw])
+    return {"final_heading_cmd_rad": float(walker.base_heading), "final_heading_rad": float(yaws[-1]),
+            "final_heading_error_rad": float(yaws[-1] - walker.base_heading)}
+
+
+def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant, plot_fn=plot,
+        measure=plateau_summary, on_viewer=None) -> dict:
+    """Load the models, walk, write the results (whatever stops the walk).
+
+    ``command(t, dt, state) -> (v_x, v_y, omega_z)`` is the velocity command source (a
+    :class:`VelocityProfile` or a path follower; ``command.ends[-1]``: the default end time);
+    ``measure(walker, command) -> dict``: what the example reports; ``on_viewer(viewer)``:
+    extra drawing once the viewer is open (examples/path.py draws its path).
+    """
     from tqdm import tqdm
 
     import backends
@@ -292,14 +357,15 @@ def run(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_plan
         walker = WalkingController(nominal, cfg)
         sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
         sim.set_external_force(pelvis_force(drag, pushes, cfg.settle_time + cfg.launch_time))
-        profile = VelocityProfile(plateaus, cfg.settle_time + cfg.launch_time, args.accel)
-        duration = args.duration or float(profile.ends[-1])
+        duration = args.duration or float(command.ends[-1])
         if args.viz:
             import viz
 
             viewer = viz.open_viewer(nominal, args.viz)
             if viewer is not None:
                 viewer.set_floor(args.slope)
+                if on_viewer is not None:
+                    on_viewer(viewer)
         feet = nominal.feet
         clock = WallClock()
         ticks = int(round(duration / sim.control_dt))
@@ -310,14 +376,15 @@ def run(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_plan
             state = sim.measured_state()                                            # observe
             contacts = sim.contacts()
             foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in feet.items()}
-            v_cmd = profile(state.t, sim.control_dt)
+            v_cmd = command(state.t, sim.control_dt, state)
             # E4: the bias on the stepping controller's velocity estimate comes in over 5 s of walking
-            walker.velocity_bias[0] = args.velocity_bias * min(max((state.t - profile.t0) / 5.0, 0.0), 1.0)
+            walker.velocity_bias[0] = args.velocity_bias * min(max((state.t - command.t0) / 5.0, 0.0), 1.0)
             res = walker.update(state.t, state.q, state.v, foot_force, tuple(v_cmd))  # plan + QP
             sim.step(res.tau)                                                       # simulate
             true = sim.state()
             predicted = predicted_world_state(walker)
-            series.add(t=state.t, q=true.q, com=walker.cache.com, v_cmd=v_cmd, u_cmd=walker.u_cmd, solved=res.solved,
+            series.add(t=state.t, q=true.q, com=walker.cache.com, v_cmd=v_cmd, base_heading_cmd=walker.base_heading,
+                       u_cmd=walker.u_cmd, solved=res.solved,
                        x_sagittal=walker.x_now[0], x_lateral=walker.x_now[1], swing_ref=walker.swing_ref,
                        target_foothold=walker.swing_target, predicted_state=predicted)
             for s in walker.steps[n_recorded:]:
@@ -345,7 +412,7 @@ def run(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_plan
     if not guard.started:
         return finish_early(out, head, guard, wall)
     sim_time = float(sim.time)
-    plateaus_out = plateau_velocities(walker.steps, profile)
+    measured = measure(walker, command)
     summary = {
         **head, "fell": fell, **guard.fields(),
         "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else 0.0,
@@ -358,11 +425,12 @@ def run(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_plan
         "safeguards": args.safeguards, "learning": {**walker.stepping.diagnostics(), "frozen_steps_by_reason": dict(walker.frozen_steps)},
         "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,
-        "plateaus": plateaus_out,
+        **measured,
     }
-    summary = finish(out, summary, series, plot)
-    for pl in plateaus_out:
-        print(f"  plateau {pl['commanded']}: measured {pl['measured']} error {pl['error']}")
+    summary = finish(out, summary, series, plot_fn)
+    for pl in measured.get("plateaus", []):
+        yaw = f" yaw rate {pl['yaw_rate']:.3f} rad/s" if pl.get("yaw_rate") is not None and pl["commanded_yaw_rate"] else ""
+        print(f"  plateau {pl['commanded']}: measured {pl['measured']} error {pl['error']}{yaw}")
     return summary
 
 

@@ -55,9 +55,14 @@ def test_lateral_gait(tmp_path, backend):
 
 
 def test_profile_and_bad_arguments():
-    assert walk.parse_profile("0:0:1,0.5:0.1:2") == [(0.0, 0.0, 1.0), (0.5, 0.1, 2.0)]
-    with pytest.raises(ValueError, match="bad profile entry '0.5:0'"):
-        walk.parse_profile("0.5:0")
+    assert walk.parse_profile("0:0:1,0.5:0.1:2") == [(0.0, 0.0, 0.0, 1.0), (0.5, 0.1, 0.0, 2.0)]
+    # four fields: vx:vy:wz:seconds, mixed with three-field entries
+    assert walk.parse_profile("0:0:0.5:10,0.5:0:2") == [(0.0, 0.0, 0.5, 10.0), (0.5, 0.0, 0.0, 2.0)]
+    for bad, match in (("0.5:0", "bad profile entry '0.5:0'"), ("0:0:0:0:1", "expected vx:vy:seconds or"),
+                       ("0:0:nan:1", "finite"), ("0:0:0.5:0", "duration must be > 0"),
+                       ("0:0:9:1", r"\|wz\| must be <= 2"), ("0:0:a:1", "expected vx:vy:seconds or")):
+        with pytest.raises(ValueError, match=match):
+            walk.parse_profile(bad)
     with pytest.raises(SystemExit):
         walk.main(["--controller", "mpc"])
     with pytest.raises(ValueError, match="t_ssp"):
@@ -88,3 +93,6 @@ def test_velocity_profile_rate_limit():
     assert cmds[50][0] == 0.0  # before t0
     assert np.max(np.abs(np.diff(np.array(cmds)[:, 0]))) <= 0.5 * 0.01 + 1e-12
     assert cmds[-1][0] == pytest.approx(1.0)
+    turn = walk.VelocityProfile([(0.0, 0.0, 0.5, 5.0)], t0=0.0, rate=0.5, yaw_rate=1.0)
+    wz = np.array([turn(t, 0.01)[2] for t in np.arange(0.0, 1.0, 0.01)])
+    assert np.max(np.diff(wz)) <= 1.0 * 0.01 + 1e-12 and wz[-1] == pytest.approx(0.5)

@@ -43,7 +43,7 @@ MAX_FOOTHOLDS = 24
 COLORS = {
     "com": 0xFF8C00, "footholds": 0x1F77B4, "target_foothold": 0x2CA02C, "swing_ref": 0xE377C2,
     "predicted": 0x9467BD, "contact_forces": 0x17BECF, "external_force": 0xFF1010, "floor": 0xB0B0B0,
-    "grid": 0x505050,
+    "grid": 0x505050, "path": 0xD62728,
 }
 #: Half the side of the square floor, m.
 FLOOR_HALF_SIZE = 25.0
@@ -241,6 +241,19 @@ class Viewer:
         self._floor_rotation = rot
         self._grid_offset = None
         self._move_grid(self._view_target)
+        self._channel.flush()
+
+    def set_path(self, points: np.ndarray, height: float = 0.005) -> None:
+        """Draw a path on the floor: ``points`` (n, 2) world x-y (m), joined in order, ``height`` m
+        above z = 0 (short segments, as the grid: see :meth:`set_floor`)."""
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2 or not np.all(np.isfinite(pts)):
+            raise ValueError(f"path points must be a finite (n >= 2, 2) array, got shape {pts.shape}")
+        seg = np.repeat(pts, 2, axis=0)[1:-1]  # (2 (n - 1), 2): each segment's two ends
+        vertices = np.column_stack([seg, np.full(len(seg), height)]).astype(np.float32).T
+        line = mg.LineSegments(mg.PointsGeometry(vertices), mg.LineBasicMaterial(color=COLORS["path"]))
+        self._channel.send(SetObject(line, path=_path_of(self._path("path"))))
+        self._created.add("path")
         self._channel.flush()
 
     def _move_grid(self, point: np.ndarray) -> None:

@@ -156,7 +156,8 @@ class WalkingConfig:
 
 @dataclass
 class StepRecord:
-    """One touchdown: time, stance that ended, pre-impact states, commanded and actual steps."""
+    """One touchdown: time, stance that ended, pre-impact states, commanded and actual steps
+    (step frame), the new foothold (world), the step frame's heading and the base yaw."""
 
     t: float
     stance: str
@@ -165,6 +166,8 @@ class StepRecord:
     u_cmd: np.ndarray
     u_actual: np.ndarray
     foothold: np.ndarray
+    heading: float = 0.0  # rad: the frame of the step that ended (its u_cmd, u_actual, x_*)
+    base_yaw: float = 0.0  # rad: measured base yaw at the touchdown
 
 
 def yaw_of(rot: np.ndarray) -> float:
@@ -483,7 +486,8 @@ class WalkingController:
             if cfg.learn_on_predicted_state:
                 x_sag, x_lat = self.x_plan
             self.stepping.on_impact(x_sag, x_lat, tuple(self.u_cmd), tuple(u_act), ended, learn=clean)
-            self.steps.append(StepRecord(t, ended.value, x_sag.copy(), x_lat.copy(), self.u_cmd.copy(), u_act, new))
+            self.steps.append(StepRecord(t, ended.value, x_sag.copy(), x_lat.copy(), self.u_cmd.copy(), u_act, new,
+                                         self.heading, yaw_of(self.cache.placement(self._base).rotation)))
             # the new stance foot landed with the commanded heading: the new step's frame
             self.heading = self.next_heading
             self.rz = rot_z(self.heading)
