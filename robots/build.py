@@ -92,17 +92,18 @@ def solve_standing(model: pin.Model, desc: RobotDescription, free_joints: list[s
 
 
 def build_model(desc: RobotDescription, sources: list[str], variant: Variant, stand_free_joints: list[str],
-                leg_patterns: tuple[str, ...] = ()) -> RobotModel:
+                leg_patterns: tuple[str, ...] = (), key_extra: str = "") -> RobotModel:
     """Apply ``variant``, take its MJCF/URDF and standing pose from the cache (generating them
     the first time, or again when the entry does not load), return the model.
 
     An entry that is incomplete, damaged or stale (a ``stand.json`` that does not parse or
     names other joints, an MJCF/URDF that differs from what this code emits) is regenerated
     with one logged warning; generation holds the entry's lock (robots.cache.FileLock), so
-    processes starting together generate it once.
+    processes starting together generate it once. ``key_extra`` (e.g. the repr of a
+    :class:`robots.RobotSpec`) goes into the entry key with the sources.
     """
     desc = variant.apply(desc, leg_patterns)
-    key = entry_key(sources, _mesh_paths(desc), repr(variant), pin.__version__)
+    key = entry_key(sources, _mesh_paths(desc), repr(variant) + key_extra, pin.__version__)
     folder = os.path.join(cache_root(), f"{desc.name}-{key}")
     paths = _EntryPaths(folder, desc.name)
     problem = _use_entry(desc, paths, variant)
