@@ -317,7 +317,7 @@ def main(argv: list[str] | None = None) -> dict:
         release_folder(out)  # (done by finish; again here in case a bug escaped before it)
 
 
-def plateau_summary(walker: "WalkingController", profile: VelocityProfile) -> dict:
+def plateau_summary(walker: "WalkingController", profile: VelocityProfile, series: dict | None = None) -> dict:
     """What walk.py measures: the velocity (and yaw rate) of each plateau, and the heading."""
     return {"plateaus": plateau_velocities(walker.steps, profile), **heading_summary(walker)}
 
@@ -336,7 +336,8 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
 
     ``command(t, dt, state) -> (v_x, v_y, omega_z)`` is the velocity command source (a
     :class:`VelocityProfile` or a path follower; ``command.ends[-1]``: the default end time);
-    ``measure(walker, command) -> dict``: what the example reports; ``on_viewer(viewer)``:
+    ``measure(walker, command, series) -> dict``: what the example reports (``series``: the time
+    series so far, name -> array); ``command.done`` True ends the run; ``on_viewer(viewer)``:
     extra drawing once the viewer is open (examples/path.py draws its path).
     """
     from tqdm import tqdm
@@ -398,6 +399,8 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
                               target_foothold=walker.swing_target, swing_ref=walker.swing_ref,
                               predicted_state=predicted, contact_forces=contact_arrows(walker.cache, contacts),
                               external_force=(true.q[:3], sim.applied_external_force))
+            if getattr(command, "done", False):  # e.g. the end of a path
+                break
             tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
             height = true.q[2] - sim.config.floor_height(true.q[0], true.q[1])  # above the floor under it
             if height < FALL_HEIGHT or tilt > FALL_TILT_DEG:
@@ -412,7 +415,7 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
     if not guard.started:
         return finish_early(out, head, guard, wall)
     sim_time = float(sim.time)
-    measured = measure(walker, command)
+    measured = measure(walker, command, series.arrays())
     summary = {
         **head, "fell": fell, **guard.fields(),
         "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else 0.0,
