@@ -37,8 +37,9 @@ import os
 
 import numpy as np
 
-from .description import Actuator, ContactPoint, RobotDescription
-from .urdf_reader import UrdfModel, massless_frames, read_urdf, to_description
+from .description import RobotDescription
+from .spec import FootSpec, RobotSpec, StandSpec
+from .urdf_reader import UrdfModel, massless_frames, read_urdf
 
 SIDES = ("left", "right")
 URDF_NAME = "g1_29dof_rev_1_0.urdf"
@@ -112,40 +113,48 @@ def sensor_frames() -> dict[str, tuple[str, np.ndarray]]:
     return massless_frames(read_source())
 
 
-def _foot_contacts(desc: RobotDescription, side: str) -> list[ContactPoint]:
+def _foot(urdf: UrdfModel, side: str) -> FootSpec:
     """The four sole corners of a foot, from the URDF collision spheres of its ankle roll link."""
-    foot = desc.body(f"{side}_ankle_roll_link")
-    spheres = [g for g in foot.collisions if g.kind == "sphere"]
+    link = f"{side}_ankle_roll_link"
+    spheres = [g for g in urdf.links[link].collisions if g.kind == "sphere"]
     if len(spheres) != 4:
-        raise ValueError(f"{foot.name}: expected 4 sole spheres in the URDF, found {len(spheres)}")
-    up = np.array([0.0, 0.0, 1.0])
-    out = []
+        raise ValueError(f"{link}: expected 4 sole spheres in the URDF, found {len(spheres)}")
+    corners = []
     for g in spheres:
         centre, radius = g.placement[:3, 3], float(g.size[0])
         end = "toe" if centre[0] > 0 else "heel"
         lateral = "out" if (centre[1] > 0) == (side == "left") else "in"
-        out.append(ContactPoint(f"{side}_{end}_{lateral}", foot.name, centre - radius * up, up, radius, foot=side))
-    if len({c.name for c in out}) != 4:
-        raise ValueError(f"{foot.name}: the sole spheres are not at four distinct corners")
-    foot.collisions = [g for g in foot.collisions if g.kind != "sphere"]
-    return sorted(out, key=lambda c: c.name)
+        corners.append((f"{side}_{end}_{lateral}", tuple(float(x) for x in centre - [0.0, 0.0, radius]), radius))
+    if len({c[0] for c in corners}) != 4 or len({c[2] for c in corners}) != 1:
+        raise ValueError(f"{link}: the sole spheres are not four equal spheres at distinct corners")
+    corners.sort()
+    return FootSpec(side, link, points=[c[1] for c in corners], point_names=[c[0] for c in corners],
+                    radius=corners[0][2], drop_collision_spheres=True)
+
+
+def spec() -> RobotSpec:
+    """The G1's :class:`robots.RobotSpec` (all it adds to the URDF; see the module docstring)."""
+    urdf = read_source()
+    return RobotSpec(
+        name="g1", base="pelvis", feet=[_foot(urdf, side) for side in SIDES],
+        stand=StandSpec(STAND_HEIGHT, dict(STAND_ANGLES), list(STAND_FREE_JOINTS)),
+        armature={f"*{suffix}": value for suffix, value in ARMATURE.items()},
+        leg_links=list(LEG_SCALE_PATTERNS), mesh_dirs=[os.path.join(description_dir(), "meshes")])
 
 
 def build_description() -> RobotDescription:
     """The G1 :class:`RobotDescription` (ankle pitch and height not yet solved)."""
-    urdf = read_source()
-    desc = to_description(urdf, "pelvis")
-    desc.name = "g1"
+    from .custom import description_from_urdf
+
+    desc = description_from_urdf(urdf_path(), spec())
     for joint in desc.joints:
-        suffix = next((s for s in ARMATURE if joint.name.endswith(s)), None)
-        effort = urdf.joints[joint.name].effort
-        if suffix is None or not effort:
-            raise ValueError(f"G1 joint {joint.name!r}: no armature or effort limit known")
-        joint.armature = ARMATURE[suffix]
-        desc.actuators.append(Actuator(joint.name.removesuffix("_joint"), joint.name, 1.0, effort))
-    for side in SIDES:
-        desc.contacts += _foot_contacts(desc, side)
-    desc.keyframe = dict(STAND_ANGLES)
-    desc.base_pose = np.array([0.0, 0.0, STAND_HEIGHT, 0.0, 0.0, 0.0, 1.0])
-    desc.validate()
+        if not any(joint.name.endswith(s) for s in ARMATURE):
+            raise ValueError(f"G1 joint {joint.name!r}: no armature known")
     return desc
+
+
+def load(**variant):
+    """The G1 :class:`robots.RobotModel`, loaded through the public :func:`robots.from_urdf`."""
+    from .custom import from_urdf
+
+    return from_urdf(urdf_path(), spec(), **variant)

@@ -94,19 +94,30 @@ def _origin(el: ET.Element | None) -> np.ndarray:
     return spatial.make_transform(spatial.rpy_to_matrix(_floats(o.get("rpy"), 3)), _floats(o.get("xyz"), 3))
 
 
-def resolve_mesh(filename: str, urdf_dir: str, mesh_dir: str | None) -> str:
+def resolve_mesh(filename: str, urdf_dir: str, mesh_dir: str | list[str] | None) -> str:
     """Absolute path of a URDF mesh file name.
 
-    ``package://`` and ``file://`` names (and any name when ``mesh_dir`` is given) are
-    resolved by file name in ``mesh_dir``; otherwise relative names are relative to the URDF.
+    With ``mesh_dir`` (a folder or a list of folders) every name is resolved by file name in
+    it (the first folder holding the file wins). Otherwise ``file://`` names are absolute,
+    relative names are relative to the URDF, and ``package://pkg/sub/file`` names are looked
+    for as ``pkg/sub/file``, ``sub/file``... under the URDF's folder and its three parents.
     """
     name = filename.strip()
     if mesh_dir is not None:
-        path = os.path.join(mesh_dir, os.path.basename(name))
+        dirs = [mesh_dir] if isinstance(mesh_dir, str) else list(mesh_dir)
+        candidates = [os.path.join(d, os.path.basename(name)) for d in dirs]
+        path = next((c for c in candidates if os.path.isfile(c)), candidates[0] if candidates else name)
     elif name.startswith("file://"):
         path = name[len("file://"):]
     elif name.startswith("package://"):
-        raise ValueError(f"mesh {name!r}: give mesh_dir to resolve package:// file names")
+        parts = [x for x in name[len("package://"):].split("/") if x]
+        roots = [urdf_dir]
+        for _ in range(3):
+            roots.append(os.path.dirname(roots[-1]))
+        found = [os.path.join(r, *parts[k:]) for k in range(len(parts)) for r in roots]
+        path = next((f for f in found if os.path.isfile(f)), None)
+        if path is None:
+            raise FileNotFoundError(f"mesh {name!r} not found near {urdf_dir}; give the mesh folder(s)")
     else:
         path = os.path.join(urdf_dir, name)
     path = os.path.abspath(path)
@@ -115,7 +126,7 @@ def resolve_mesh(filename: str, urdf_dir: str, mesh_dir: str | None) -> str:
     return path
 
 
-def _geometry(el: ET.Element, materials: dict[str, np.ndarray], urdf_dir: str, mesh_dir: str | None,
+def _geometry(el: ET.Element, materials: dict[str, np.ndarray], urdf_dir: str, mesh_dir: str | list[str] | None,
               meshes: bool) -> Geometry | None:
     g = el.find("geometry")
     if g is None:
@@ -168,13 +179,13 @@ def _opt_float(el: ET.Element | None, attr: str) -> float | None:
     return float(el.get(attr))
 
 
-def read_urdf(path: str, mesh_dir: str | None = None, collision_meshes: bool = False) -> UrdfModel:
+def read_urdf(path: str, mesh_dir: str | list[str] | None = None, collision_meshes: bool = False) -> UrdfModel:
     """Parse a URDF file.
 
     Args:
         path: URDF file.
-        mesh_dir: folder in which mesh file names (``package://.../name.stl``) are resolved by
-            file name; ``None``: relative to the URDF (``package://`` then raises).
+        mesh_dir: folder (or folders) in which mesh file names (``package://.../name.stl``) are
+            resolved by file name; ``None``: relative to the URDF (see :func:`resolve_mesh`).
         collision_meshes: keep ``<collision>`` meshes (default: primitives only).
     """
     if not os.path.isfile(path):

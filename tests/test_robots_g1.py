@@ -274,7 +274,11 @@ def test_urdf_reader_general_features(tmp_path):
     assert urdf_reader.massless_frames(urdf)["sensor"][0] == "base"
     with_meshes = urdf_reader.read_urdf(str(path), str(tmp_path / "meshes"), collision_meshes=True)
     assert [g.kind for g in with_meshes.links["wheel"].collisions] == ["cylinder", "mesh"]
-    with pytest.raises(ValueError, match="mesh_dir"):
+    # without mesh_dir a package:// name is looked for by its path tail next to the URDF
+    found = urdf_reader.read_urdf(str(path))
+    assert found.links["base"].visuals[0].mesh == str(tmp_path / "meshes" / "part.stl")
+    path.write_text(URDF_SNIPPET.replace("package://toy/meshes/part.stl", "package://toy/meshes/gone.stl"))
+    with pytest.raises(FileNotFoundError, match="gone.stl"):
         urdf_reader.read_urdf(str(path))
     path.write_text(URDF_SNIPPET.replace('type="continuous"', 'type="prismatic"'))
     with pytest.raises(ValueError, match="prismatic"):
