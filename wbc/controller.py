@@ -27,6 +27,10 @@ from .tasks import ComTask, FrameOrientationTask, FramePositionTask, JointTask
 log = logging.getLogger(__name__)
 
 
+#: the per-foot minimum normal force is at most this fraction of the foot's share of the weight
+MIN_FORCE_WEIGHT_FRACTION = 0.25
+
+
 @dataclass
 class Gains:
     kp: float | tuple
@@ -47,7 +51,10 @@ class WbcConfig:
     # (weight 0) unless a caller sets their references, as the walking controller does.
     leg_yaw: Gains = field(default_factory=lambda: Gains(200.0, 25.0, 0.0))
     mu: float = 0.8
-    contact_min_force: float = 20.0  # N per stance foot: a foot the QP unloads lifts off in the simulator
+    # N per stance foot: a foot the QP unloads lifts off in the simulator. Capped at a quarter
+    # of the foot's share of the weight (m g / number of feet / 4), so a light robot's stance
+    # stays feasible (Bolt weighs 12 N); the cap is above 20 N for Cassie and the G1.
+    contact_min_force: float = 20.0
     contact_kd: float = 0.0
     # Baumgarte gains of the loop closures. Zero: the QP keeps the measured loop as it is
     # (J vdot + Jdot v = 0) instead of closing its error. A plant's loop stretches under load
@@ -139,8 +146,10 @@ class WholeBodyController:
             self.springs = JointLock(model, robot.spring_joints, kd=cfg.spring_kd, name="springs")
             constraints.append(self.springs)
         self.contacts: dict[str, Contact] = {}
+        weight_share = robot.total_mass * 9.81 / max(len(robot.feet), 1)
+        foot_min_force = min(cfg.contact_min_force, MIN_FORCE_WEIGHT_FRACTION * weight_share)
         for foot, points in robot.feet.items():
-            fmin = cfg.contact_min_force / max(len(points), 1)
+            fmin = foot_min_force / max(len(points), 1)
             if len(points) == 2:
                 self.contacts[foot] = LineContact(points[0], points[1], cfg.mu, cfg.contact_kd, name=foot,
                                                   f_min=fmin)
@@ -150,7 +159,7 @@ class WholeBodyController:
                 pts = np.array([c.point for c in robot.contacts if c.foot == foot])
                 half = (pts.max(axis=0) - pts.min(axis=0)) / 2
                 self.contacts[foot] = FlatContact(f"{foot}-sole", half[0], half[1], cfg.mu, cfg.contact_kd, name=foot,
-                                                  f_min=cfg.contact_min_force)
+                                                  f_min=foot_min_force)
         self.com = ComTask(cfg.com.kp, cfg.com.kd, cfg.com.weight)
         self.base_orientation = FrameOrientationTask(robot.base_frame, cfg.base_orientation.kp,
                                                      cfg.base_orientation.kd, cfg.base_orientation.weight,
