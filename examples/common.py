@@ -115,12 +115,32 @@ def nonnegative_int(text: str) -> int:
     return value
 
 
+def robot_choice(robots: tuple[str, ...], spec_files: bool):
+    """argparse type of ``--robot``: one of ``robots``, or (``spec_files``) a robot spec ``*.toml`` file."""
+    def parse(text: str) -> str:
+        if text in robots:
+            return text
+        if spec_files and text.lower().endswith(".toml"):
+            if not os.path.isfile(text):
+                raise argparse.ArgumentTypeError(f"robot spec file {text!r} not found")
+            return text
+        more = " or a robot spec .toml file" if spec_files else ""
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(robots)}{more})")
+
+    return parse
+
+
 def parser(example: str, description: str, robots: tuple[str, ...] = ("cassie",),
-           default_duration: float = 10.0) -> argparse.ArgumentParser:
-    """The common command line of the examples (add the example's own options to it)."""
+           default_duration: float = 10.0, spec_files: bool = False) -> argparse.ArgumentParser:
+    """The common command line of the examples (add the example's own options to it).
+
+    ``spec_files``: ``--robot`` also takes the path of a robot spec TOML file (robots.spec).
+    """
     p = ArgumentParser(prog=f"examples/{example}.py", description=description)
     p.set_defaults(example=example)
-    p.add_argument("--robot", default=robots[0], choices=robots, help="robot to run (default %(default)s)")
+    metavar = "{" + ",".join(robots) + (",SPEC.toml}" if spec_files else "}")
+    p.add_argument("--robot", default=robots[0], type=robot_choice(robots, spec_files), metavar=metavar,
+                   help="robot to run (default %(default)s)")
     p.add_argument("--backend", default="mujoco", choices=BACKENDS, help="physics engine (default %(default)s)")
     p.add_argument("--duration", type=positive_float, default=default_duration, help="simulated seconds")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")

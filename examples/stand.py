@@ -3,6 +3,7 @@
     python examples/stand.py --robot cassie --backend mujoco --duration 20
     python examples/stand.py --push 40 --push-direction y          # 40 N sideways for 0.5 s
     python examples/stand.py --dip 0.15 --duration 6               # COM down 15 cm and back in 4 s
+    python examples/stand.py --robot go2 --backend pybullet         # also g1, bolt, or my_robot.toml
 
 The loop, once per 1 ms control tick: observe the state -> set the task references ->
 solve the QP -> send the torques -> step the simulator.
@@ -65,8 +66,26 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
     plt.close(fig)
 
 
+def check_robot(name: str, p) -> None:
+    """Refuse (one line, exit 2) a bad spec file, or a robot that cannot stand still.
+
+    Standing still needs a support polygon with an area: at least three contact points. A
+    point-foot biped (Bolt: two points) balances only by stepping (examples/walk.py).
+    """
+    import robots
+
+    try:
+        desc = robots.nominal_description(name)
+    except (ValueError, FileNotFoundError) as err:  # robots.SpecError is a ValueError
+        p.error(f"--robot {name}: {err}")
+    if len(desc.contacts) < 3:
+        p.error(f"--robot {name}: its {len(desc.contacts)} contact point(s) span no support area, so it cannot stand "
+                f"still; step in place with examples/walk.py --robot {name}")
+
+
 def main(argv: list[str] | None = None) -> dict:
-    p = parser("stand", __doc__.splitlines()[0], robots=("cassie", "g1"), default_duration=10.0)
+    p = parser("stand", __doc__.splitlines()[0], robots=("cassie", "g1", "bolt", "go2"), default_duration=10.0,
+               spec_files=True)
     p.add_argument("--push", type=nonnegative_float, default=0.0, help="horizontal push on the pelvis, N")
     p.add_argument("--push-direction", default="x", choices=sorted(DIRECTIONS))
     p.add_argument("--push-at", type=nonnegative_float, default=2.0, help="push start, s")
@@ -75,6 +94,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--dip-at", type=nonnegative_float, default=1.0, help="start of the COM dip, s")
     add_plant_arguments(p)
     args = p.parse_args(argv)
+    check_robot(args.robot, p)
     draw = plant_draw(args, p)
     user_plant = plant_options(args, p)
     if args.push > 5000.0:
