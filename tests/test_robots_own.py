@@ -143,3 +143,22 @@ def test_bad_spec_file_refused_with_one_line(tmp_path, capsys):
                                            ("go2", "pybullet")])
 def test_robot_stands_5s(tmp_path, robot, backend):
     check_quiet(run_stand(tmp_path, "--robot", robot, "--backend", backend, "--duration", "5"), 5.0)
+
+
+def test_from_mjcf_reads_back_a_generated_model():
+    """robots.from_mjcf on the Go2's generated MJCF gives the same tree, motors, stance and mass matrix."""
+    import pinocchio as pin
+
+    ref = robots.load("go2")
+    spec = go2.spec()
+    spec.name, spec.visuals = "go2-from-mjcf", "none"
+    for foot in spec.feet:  # the MJCF holds the contact spheres already: the spec's points replace them
+        foot.drop_collision_spheres = True
+    model = robots.from_mjcf(ref.mjcf_path, spec)
+    assert [b.name for b in model.description.bodies] == [b.name for b in ref.description.bodies]
+    assert model.actuated_joints == ref.actuated_joints
+    np.testing.assert_allclose(model.torque_limit, ref.torque_limit)
+    np.testing.assert_allclose(model.q_stand, ref.q_stand, atol=1e-9)
+    q = ref.q_stand
+    np.testing.assert_allclose(pin.crba(model.model, model.model.createData(), q),
+                               pin.crba(ref.model, ref.model.createData(), q), atol=1e-12)
