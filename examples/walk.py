@@ -4,6 +4,7 @@
     python examples/walk.py --controller hlip --backend pybullet
     python examples/walk.py --preset lateral                  # T = 0.4 s, z0 = 0.65 m, lateral plateaus
     python examples/walk.py --payload 10 --profile 0:0:10,1.0:0:20    # E2: unknown 10 kg box
+    python examples/walk.py --robot g1                        # the G1's own gait (ROBOT_GAITS)
 
 Per 1 ms control tick: observe (measured state, foot contacts) -> plan (gait clock, S2S
 step from the stepping controller, output references) -> QP (torques) -> step the simulator.
@@ -36,6 +37,24 @@ YAW_ACCEL = 1.0  # rad/s^2: rate limit of the yaw-rate command
 PRESETS = {  # the two gaits of the paper's E1 (velocity tracking)
     "sagittal": dict(t_ssp=0.3, z0=0.75, profile="0:0:10,0.5:0:10,1.0:0:10,0:0.3:10"),
     "lateral": dict(t_ssp=0.4, z0=0.65, profile="0:0:10,0:0.2:10,0:0.4:10"),
+}
+#: each robot's own gait: T, z0 and the E1 profile scaled to it, where the pelvis has fallen, and
+#: the WalkingConfig fields that differ from Cassie's (the presets above are Cassie's)
+ROBOT_GAITS = {
+    "cassie": dict(fall_height=FALL_HEIGHT, config={}),
+    # G1: COM 0.69 m standing; z0 = 0.66 keeps the knees bent at the longest step. T = 0.4 s:
+    # lambda T = sqrt(g / z0) T = 1.54 (Cassie 1.08), the 0.8 m/s plateau then asks 0.32 m steps
+    # of a 0.6 m leg. Flat feet: the stance ankle keeps its torque, bounded by the sole's CoP
+    # limits (FlatContact), so the S2S origin is the sole centre. Feet 0.24 m apart.
+    "g1": dict(t_ssp=0.4, z0=0.66, profile="0:0:10,0.4:0:10,0.8:0:10,0:0.3:10", fall_height=0.45,
+               config=dict(zero_stance_ankle_torque=False, step_width=0.24, z_max=0.1, launch_offset=0.04)),
+    # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
+    # feet: no ankle torque to zero (the nearest motor is the knee). It weighs 12 N: touchdown
+    # at 3 N. Speeds scaled by leg length (0.4 / 0.9 of Cassie's). Two points span no support
+    # area, so it cannot stand while settling: settle and launch are short.
+    "bolt": dict(t_ssp=0.2, z0=0.30, profile="0:0:10,0.2:0:10,0.4:0:10,0:0.15:10", fall_height=0.2,
+                 config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.05, launch_offset=0.03,
+                             touchdown_force=3.0, settle_time=0.02, launch_time=0.25)),
 }
 
 
@@ -249,7 +268,7 @@ def model_vector(model: "planners.S2SModel") -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = parser("walk", __doc__.splitlines()[0], default_duration=0.0)
+    p = parser("walk", __doc__.splitlines()[0], robots=tuple(ROBOT_GAITS), default_duration=0.0)
     p.add_argument("--controller", default="adaptive-state", choices=CONTROLLERS,
                    help="stepping controller (default %(default)s)")
     p.add_argument("--preset", default="sagittal", choices=sorted(PRESETS), help="gait and profile of E1")
@@ -276,6 +295,11 @@ def main(argv: list[str] | None = None) -> dict:
     add_plant_arguments(p)
     args = p.parse_args(argv)
     preset = PRESETS[args.preset]
+    gait = ROBOT_GAITS[args.robot]
+    if args.robot != "cassie":
+        if args.preset != "sagittal":
+            p.error(f"--preset {args.preset} is a Cassie gait; --robot {args.robot} walks its own (use --T, --z0, --profile)")
+        preset = gait
     t_ssp = preset["t_ssp"] if args.t_ssp is None else args.t_ssp
     z0 = preset["z0"] if args.z0 is None else args.z0
     try:
@@ -300,7 +324,7 @@ def main(argv: list[str] | None = None) -> dict:
                             impact_time=args.impact_time, gain=args.gain,
                             safeguards=planners.Safeguards() if args.safeguards == "on" else planners.Safeguards.off(),
                             # on a slope the swing foot lands parallel to the stance foot (as in the paper)
-                            swing_orientation="stance" if args.slope else "level")
+                            swing_orientation="stance" if args.slope else "level", **gait["config"])
     except ValueError as err:
         p.error(str(err))
     draw = plant_draw(args, p)
@@ -403,7 +427,7 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
                 break
             tilt = np.degrees(np.arccos(np.clip(1 - 2 * (true.q[3] ** 2 + true.q[4] ** 2), -1, 1)))
             height = true.q[2] - sim.config.floor_height(true.q[0], true.q[1])  # above the floor under it
-            if height < FALL_HEIGHT or tilt > FALL_TILT_DEG:
+            if height < ROBOT_GAITS[args.robot]["fall_height"] or tilt > FALL_TILT_DEG:
                 fell = guard.fell = True
                 logging.warning("robot fell at t = %.2f s (pelvis %.2f m above the floor, tilt %.0f deg)",
                                 true.t, height, tilt)
