@@ -483,6 +483,18 @@ def _placeholder_plot(path: str, text: str) -> None:
     plt.close(fig)
 
 
+def _rounded(value):
+    """``value`` for printing: floats to 4 significant digits, inside lists and dicts too (the
+    JSON keeps full precision)."""
+    if isinstance(value, float):
+        return float(f"{value:.4g}")
+    if isinstance(value, (list, tuple)):
+        return [_rounded(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    return value
+
+
 def finish(out: str, summary: dict, series: TimeSeries, plot: Callable[[dict[str, np.ndarray], str], None]) -> dict:
     """Write timeseries.npz, plot.png and then summary.json, each atomically (a temporary file
     renamed into place), summary.json last: a folder with a summary.json is a finished run.
@@ -519,7 +531,8 @@ def finish(out: str, summary: dict, series: TimeSeries, plot: Callable[[dict[str
         write_json(os.path.join(out, "summary.json"), summary)
     release_folder(out)
     width = max(len(k) for k in summary)
-    lines = [f"{k:<{width}}  {v}" for k, v in summary.items() if not isinstance(v, (list, dict)) or len(str(v)) < 120]
+    shown = {k: _rounded(v) for k, v in summary.items()}
+    lines = [f"{k:<{width}}  {v}" for k, v in shown.items() if not isinstance(v, (list, dict)) or len(str(v)) < 120]
     print("\n".join(lines + [f"{'output':<{width}}  {out}"]))
     sys.stdout.flush()
     return summary
