@@ -180,6 +180,33 @@ def p1_orbit_state(model: S2SModel, u: float) -> np.ndarray:
     return np.linalg.solve(_I2 - model.A, model.B * u + model.C)
 
 
+def bias_fixed_point(model: S2SModel, K: np.ndarray, x_ref: np.ndarray, u_ref: float,
+                     bias: np.ndarray) -> tuple[np.ndarray, float]:
+    """Fixed point of the S2S map under a stepping controller that sees a biased state.
+
+    With ``u = u_ref + K (x + b - x_ref)`` on ``x+ = A x + B u + C`` (the paper's E4 H-LIP
+    controller with estimation bias ``b``), ``x+ = x`` gives
+
+        x_e = (I - A - B K)^-1 (B K b - B K x_ref + B u_ref + C),   u_e = u_ref + K (x_e + b - x_ref).
+
+    Args:
+        model: the plant's S2S model (``A, B, C``).
+        K: (2,) feedback gain; x_ref: (2,) the controller's target state; u_ref: its step (m).
+        bias: (2,) estimation bias ``b`` on ``[p, v]``.
+
+    Returns:
+        ``(x_e (2,), u_e)``: the biased pre-impact state and step; the walked mean velocity is
+        ``u_e`` over the step period.
+    """
+    K = check.array(K, (2,), "K")
+    x_ref = check.array(x_ref, (2,), "x_ref")
+    b = check.array(bias, (2,), "bias")
+    u_ref = check.finite(u_ref, "u_ref")
+    BK = np.outer(model.B, K)
+    x_e = np.linalg.solve(_I2 - model.A - BK, BK @ b - BK @ x_ref + model.B * u_ref + model.C)
+    return x_e, float(u_ref + K @ (x_e + b - x_ref))
+
+
 def p2_step_sizes(v_des: float, period: float, step_width: float) -> tuple[float, float]:
     """Lateral P2 steps ``(u_left, u_right)`` with ``u_left + u_right = 2 v_des T``.
 

@@ -185,3 +185,26 @@ def test_predict_pre_impact_at_an_expected_impact_time():
     np.testing.assert_allclose(hlip.predict_pre_impact(x, 0.36, t_impact=0.35), x)  # past it: now
     with pytest.raises(ValueError, match="t_impact"):
         hlip.predict_pre_impact(x, 0.1, t_impact=-0.3)
+
+
+def test_bias_fixed_point_is_where_the_biased_loop_settles():
+    """E4's formula: x_e = (I - A - B K)^-1 (B K b - B K x^H + B u^H + C), checked by iterating."""
+    import planners
+
+    hlip = planners.HLIPModel(0.75, 0.3)
+    model = planners.S2SModel(hlip.A, hlip.B, np.array([0.01, 0.05]))
+    K = planners.lqr_gain(model.A, model.B)
+    orbit = hlip.p1_orbit(1.0)
+    b = np.array([0.0, 0.4])
+    x_e, u_e = planners.bias_fixed_point(model, K, orbit.x, orbit.u, b)
+    x = orbit.x.copy()
+    for _ in range(400):
+        u = orbit.u + K @ (x + b - orbit.x)
+        x = model.next_state(x, u)
+    assert x == pytest.approx(x_e, abs=1e-9) and u == pytest.approx(u_e, abs=1e-9)
+    # on the H-LIP itself the bias is amplified: 0.4 m/s of bias, more than 0.4 m/s of error
+    _, u_h = planners.bias_fixed_point(hlip.model, K, orbit.x, orbit.u, b)
+    assert u_h / hlip.period - 1.0 < -0.4
+    # no bias: the orbit itself
+    x0, u0 = planners.bias_fixed_point(hlip.model, K, orbit.x, orbit.u, np.zeros(2))
+    assert x0 == pytest.approx(orbit.x) and u0 == pytest.approx(orbit.u)
