@@ -102,6 +102,39 @@ def run_metrics(z: Mapping[str, np.ndarray]) -> dict:
     return out
 
 
+def e4_fixed_point(z: Mapping[str, np.ndarray], res: dict, v_des: float = 1.0, bias: float = 0.4) -> dict:
+    """E4 check: H-LIP's steady velocity error under the estimation bias, the paper's fixed-point
+    formula (planners.bias_fixed_point) against the simulated one.
+
+    The formula is evaluated with the controller's H-LIP model (the paper's prediction) and with
+    the sagittal S2S model identified from the run's own steps (least squares of the next
+    pre-impact state on ``[x, u, 1]``), both at the measured step period and with the run's gain.
+    """
+    import planners
+
+    out: dict = {"bias_m_per_s": bias}
+    if "step_t" not in z or len(z["step_t"]) < 20:
+        return out
+    T, z0 = res.get("t_ssp", 0.3), res.get("z0", 0.75)
+    period = res.get("mean_step_duration_s") or T
+    hlip = planners.HLIPModel(z0, T)
+    model = hlip.model
+    gain = planners.lqr_gain(model.A, model.B) if res.get("gain", "lqr") == "lqr" else hlip.deadbeat_gain
+    orbit = hlip.p1_orbit(v_des * period / T)  # the controller plans u* = v T_measured (walking.py)
+    _, u_e = planners.bias_fixed_point(model, gain, orbit.x, orbit.u, np.array([0.0, bias]))
+    out["formula_hlip_model_error"] = u_e / period - v_des
+    x, u = z["step_x_sagittal"], z["step_u_actual"][:, 0]
+    keep = slice(len(x) // 3, None)  # the steady part
+    phi = np.column_stack([x[keep][:-1], u[keep][:-1], np.ones(len(x[keep]) - 1)])
+    theta, *_ = np.linalg.lstsq(phi, x[keep][1:], rcond=None)
+    fitted = planners.S2SModel(theta[:2].T, theta[2], theta[3])
+    _, u_f = planners.bias_fixed_point(fitted, gain, orbit.x, orbit.u, np.array([0.0, bias]))
+    out["formula_identified_model_error"] = u_f / period - v_des
+    last = res.get("plateaus") or [{}]
+    out["simulated_error"] = (last[-1].get("error") or [None])[0]
+    return out
+
+
 def plot(series: dict[str, np.ndarray], path: str) -> None:
     import matplotlib.pyplot as plt
 
@@ -210,7 +243,9 @@ def main(argv: list[str] | None = None) -> dict:
         entries.append({"label": r.label, "controller": r.controller, "args": r.args, "status": res.get("status"),
                         **({"message": res["message"]} if res.get("message") else {}), "fell": bool(res.get("fell")),
                         "sim_time_s": res.get("sim_time_s") or 0.0, "plateaus": res.get("plateaus") or [],
-                        **run_metrics(z)})
+                        **run_metrics(z),
+                        **({"fixed_point": e4_fixed_point(z, res)} if args.experiment == "e4" and r.controller == "hlip"
+                           else {})})
     done = [results[r.label] for r in runs if r.label in results]
     status = guard.fields()
     failed = [e for e in entries if e["status"] == "error"]

@@ -13,7 +13,12 @@ controller takes:
 
 with ``alpha_far`` the bearing of the point a braking distance ``v_max^2 / (2 accel)``
 beyond the target, so the robot slows down before a sharp corner and turns there (in place
-when ``|alpha| > turn_in_place``) instead of cutting it. Commands are rate limited (``accel``, ``yaw_accel``).
+when ``|alpha| > turn_in_place``) instead of cutting it. A legged robot can also step
+sideways, and its walking direction is not exactly its heading (a biped turning crabs a few
+degrees), so the follower also commands
+
+    v_y = clip(-lateral_gain * e, +-vy_max),   e = the path's nearest point to the robot,
+                                                   robot minus point, along the heading's left Commands are rate limited (``accel``, ``yaw_accel``).
 """
 
 from __future__ import annotations
@@ -113,6 +118,8 @@ class PurePursuitConfig:
 
     Attributes:
         lookahead: distance along the path from the robot's projection to its target (m).
+        lateral_gain, vy_max: sideways command per metre of cross-track error (1/s) and its
+            limit (m/s); 0 gain: no sideways command.
         v_max: forward speed on a straight (m/s).
         omega_max: yaw-rate limit (rad/s).
         turn_in_place: beyond this bearing of the target (rad) the robot stops and turns.
@@ -129,11 +136,14 @@ class PurePursuitConfig:
     yaw_accel: float = 1.5
     goal_tolerance: float = 0.1
     search_window: float = 0.5
+    lateral_gain: float = 1.0
+    vy_max: float = 0.15
 
     def __post_init__(self) -> None:
         for name in ("lookahead", "v_max", "omega_max", "turn_in_place", "accel", "yaw_accel", "goal_tolerance",
-                     "search_window"):
+                     "search_window", "vy_max"):
             check.positive(getattr(self, name), name)
+        check.nonnegative(self.lateral_gain, "lateral_gain")
 
 
 class PurePursuit:
@@ -181,7 +191,10 @@ class PurePursuit:
                 v = min(v, math.sqrt(2 * cfg.accel * max(remaining, 0.0)))  # stop at the end
                 w = 2.0 * max(v, 0.1) * math.sin(alpha) / dist
                 w = min(max(w, -cfg.omega_max), cfg.omega_max)
-            want = np.array([v, 0.0, w])
+            near = path.point(self.s)
+            e = -s * (x - near[0]) + c * (y - near[1])  # cross-track error along the heading's left
+            vy = min(max(-cfg.lateral_gain * e, -cfg.vy_max), cfg.vy_max)
+            want = np.array([v, vy, w])
         step = np.array([cfg.accel, cfg.accel, cfg.yaw_accel]) * dt
         self._cmd += np.clip(want - self._cmd, -step, step)
         return self._cmd.copy()

@@ -42,7 +42,8 @@ def _follow(path, config, dt=0.01, t_max=120.0):
     while not pp.finished and t < t_max:
         c = pp.command(x, dt)
         cmds.append(c)
-        x += dt * np.array([np.cos(x[2]) * c[0], np.sin(x[2]) * c[0], c[2]])
+        x += dt * np.array([np.cos(x[2]) * c[0] - np.sin(x[2]) * c[1], np.sin(x[2]) * c[0] + np.cos(x[2]) * c[1],
+                            c[2]])
         track.append(x[:2].copy())
         t += dt
     return pp, np.array(track), np.array(cmds), t
@@ -57,9 +58,29 @@ def test_pure_pursuit_follows_and_finishes(path):
     assert np.sqrt(np.mean(err**2)) < 0.06 and err.max() < 0.15
     # limits respected: speed, yaw rate and their rates
     assert cmds[:, 0].max() <= cfg.v_max + 1e-9 and np.abs(cmds[:, 2]).max() <= cfg.omega_max + 1e-9
+    assert np.abs(cmds[:, 1]).max() <= cfg.vy_max + 1e-9
     assert np.abs(np.diff(cmds[:, 0])).max() <= cfg.accel * 0.01 + 1e-9
     assert np.abs(np.diff(cmds[:, 2])).max() <= cfg.yaw_accel * 0.01 + 1e-9
     assert np.linalg.norm(track[-1]) < cfg.goal_tolerance + 0.02  # closed paths end where they start
+
+
+def test_sideways_command_removes_a_crab_drift():
+    """A robot whose walking direction is 5 deg right of its heading: the sideways command keeps
+    it on a straight path (without it, pure pursuit leaves a steady offset)."""
+    path = Path(np.array([[0.0, 0.0], [6.0, 0.0]]))
+    errs = {}
+    for gain in (0.0, 1.0):
+        pp = PurePursuit(path, PurePursuitConfig(lateral_gain=gain))
+        x = np.zeros(3)
+        track = []
+        for _ in range(1500):
+            c = pp.command(x, 0.01)
+            crab = x[2] - np.radians(5.0)  # the direction it really walks
+            x += 0.01 * np.array([np.cos(crab) * c[0] - np.sin(x[2]) * c[1], np.sin(crab) * c[0] + np.cos(x[2]) * c[1],
+                                  c[2]])
+            track.append(x[:2].copy())
+        errs[gain] = path.cross_track(np.array(track)[-300:]).mean()
+    assert errs[1.0] < 0.6 * errs[0.0]  # 1.6 cm against 3.1 cm
 
 
 def test_pure_pursuit_turns_in_place_at_a_sharp_corner():
