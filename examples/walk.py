@@ -15,6 +15,7 @@ and velocity bias are unknown to it.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from typing import TYPE_CHECKING
 
@@ -210,40 +211,65 @@ def foot_placement_velocity(step_t: np.ndarray, footholds: np.ndarray) -> tuple[
     return step_t[2:], (fh[2:] - fh[:-2]) / (step_t[2:] - step_t[:-2])[:, None]
 
 
-def plot(series: dict[str, np.ndarray], path: str) -> None:
+def plot(series: dict[str, np.ndarray], path: str, meta: dict | None = None) -> None:
+    """The run's figure. ``meta`` (optional): ``title``, ``plateaus`` (summary entries: their
+    measurement windows are shaded with the error written on them) and ``fell_at`` (s)."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(5, 1, figsize=(10, 14), sharex=True)
-    t = series["t"]
-    ax[0].plot(t, series["v_cmd"][:, 0], "k--", label="commanded vx")
-    ax[0].plot(t, series["v_cmd"][:, 1], "k:", label="commanded vy")
+    meta = meta or {}
+    fig, ax = plt.subplots(6, 1, figsize=(10, 16), sharex=True)
+    t = series.get("t", np.zeros(0))
+    if len(t):
+        ax[0].plot(t, series["v_cmd"][:, 0], "k--", label="commanded vx")
+        ax[0].plot(t, series["v_cmd"][:, 1], "k:", label="commanded vy")
     if "step_t" in series and len(series["step_t"]) > 2:
         st = series["step_t"]
         tv, v = foot_placement_velocity(st, series["step_foothold"])
-        ax[0].plot(tv, v[:, 0], ".-", label="actual vx (foot placement)")
-        ax[0].plot(tv, v[:, 1], ".-", label="actual vy (foot placement)")
-        ax[1].plot(st, series["step_u_cmd"][:, 0], ".", label="commanded step x")
-        ax[1].plot(st, series["step_u_actual"][:, 0], "x", label="actual step x")
-        ax[1].plot(st, series["step_u_cmd"][:, 1], ".", label="commanded step y")
-        ax[1].plot(st, series["step_u_actual"][:, 1], "x", label="actual step y")
-        names = ["A11", "A12", "A21", "A22", "B1", "B2", "C1", "C2"]
-        for row, key in ((2, "step_theta_sagittal"), (3, "step_theta_lateral")):
-            for k, name in enumerate(names):  # lateral: the model of the stance that ended
-                ax[row].plot(st, series[key][:, k], label=name)
-    if np.any(series["v_cmd"][:, 2:] != 0) if series["v_cmd"].shape[1] > 2 else False:  # a turning gait
+        ax[0].plot(tv, v[:, 0], ".-", ms=3, label="actual vx (foot placement)")
+        ax[0].plot(tv, v[:, 1], ".-", ms=3, label="actual vy (foot placement)")
+        ax[1].plot(st, series["step_u_cmd"][:, 0], ".", ms=3, label="commanded step x")
+        ax[1].plot(st, series["step_u_actual"][:, 0], "x", ms=3, label="actual step x")
+        ax[1].plot(st, series["step_u_cmd"][:, 1], ".", ms=3, label="commanded step y")
+        ax[1].plot(st, series["step_u_actual"][:, 1], "x", ms=3, label="actual step y")
+        # the learned S2S models relative to where they started: A and B entries in % of their
+        # initial value, the offsets C in their own units (m, m/s)
+        names = ["A11", "A12", "A21", "A22", "B1", "B2"]
+        for row, key, axis in ((2, "step_theta_sagittal", "sagittal"), (3, "step_theta_lateral", "lateral")):
+            theta = series[key]
+            base = theta[0]
+            for k, name in enumerate(names):
+                ref = base[k] if abs(base[k]) > 1e-6 else 1.0
+                ax[row].plot(st, 100.0 * (theta[:, k] - base[k]) / abs(ref), label=name)
+            ax[4].plot(st, theta[:, 6] - base[6], label=f"C1 {axis} (m)")
+            ax[4].plot(st, theta[:, 7] - base[7], label=f"C2 {axis} (m/s)")
+    if "v_cmd" in series and series["v_cmd"].shape[1] > 2 and np.any(series["v_cmd"][:, 2] != 0):  # turning
         q = series["q"]
         yaw = np.unwrap(np.arctan2(2 * (q[:, 6] * q[:, 5] + q[:, 3] * q[:, 4]), 1 - 2 * (q[:, 4] ** 2 + q[:, 5] ** 2)))
         rate = np.gradient(yaw, t) if len(t) > 1 else np.zeros_like(t)
         k = max(len(t) // 2000, 1)
         ax[0].plot(t, series["v_cmd"][:, 2], "k-.", label="commanded wz (rad/s)")
         ax[0].plot(t[::k], np.convolve(rate, np.ones(300) / 300, "same")[::k], label="actual wz (rad/s, 0.3 s mean)")
-    ax[0].set_ylabel("velocity (m/s), yaw rate (rad/s)")
+    for pl in meta.get("plateaus", []):  # the measurement windows and their errors
+        lo, hi = pl["window_s"]
+        ax[0].axvspan(lo, hi, color="tab:green", alpha=0.12)
+        if pl.get("error") is not None:
+            ax[0].text((lo + hi) / 2, 0.97, f"err {pl['error'][0]:+.3f}\n{pl['error'][1]:+.3f}", ha="center",
+                       va="top", fontsize=7, transform=ax[0].get_xaxis_transform())
+    if meta.get("fell_at") is not None:
+        for a in ax:
+            a.axvline(meta["fell_at"], color="r", lw=1.5)
+        ax[0].text(meta["fell_at"], 0.5, " fell", color="r", transform=ax[0].get_xaxis_transform())
+    ax[0].set_ylabel("velocity (m/s),\nyaw rate (rad/s)")
     ax[1].set_ylabel("step size (m)")
-    ax[2].set_ylabel("sagittal S2S model")
-    ax[3].set_ylabel("lateral S2S model (per stance)")
-    ax[4].plot(t, series["com"][:, 2], label="COM height")
-    ax[4].set_ylabel("m")
-    ax[4].set_xlabel("time (s)")
+    ax[2].set_ylabel("sagittal S2S A, B\n(% of initial)")
+    ax[3].set_ylabel("lateral S2S A, B\n(% of initial)")
+    ax[4].set_ylabel("S2S offsets C\n(change: m, m/s)")
+    if len(t):
+        ax[5].plot(t, series["com"][:, 2], label="COM height")
+    ax[5].set_ylabel("COM height (m)")
+    ax[5].set_xlabel("time (s)")
+    if meta.get("title"):
+        ax[0].set_title(meta["title"], fontsize=10)
     for a in ax:
         if a.get_legend_handles_labels()[0]:  # no steps yet: nothing to label
             a.legend(fontsize=7, ncol=4)
@@ -251,6 +277,23 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+def run_title(args, draw) -> str:
+    """robot, controller, engine and the disturbances of a run, for its plot."""
+    parts = [f"{args.robot} / {getattr(args, 'controller', '')} / {args.backend}"]
+    for name, unit in (("payload", "kg payload"), ("drag", "N drag"), ("push", "push"), ("slope", "rad slope"),
+                       ("velocity_bias", "m/s velocity bias")):
+        value = getattr(args, name, None)
+        if value:
+            parts.append(f"{value} {unit}")
+    if getattr(args, "leg_scale", 1.0) != 1.0:
+        parts.append(f"legs x{args.leg_scale:g}")
+    if draw is not None:
+        parts.append(f"plant {draw.label}")
+    if getattr(args, "plant", None):
+        parts.append(f"plant file {os.path.basename(args.plant)}")
+    return ", ".join(parts)
 
 
 def predicted_world_state(walker: "WalkingController") -> np.ndarray:
@@ -354,7 +397,7 @@ def heading_summary(walker: "WalkingController") -> dict:
             "final_heading_error_rad": float(yaws[-1] - walker.base_heading)}
 
 
-def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant, plot_fn=plot,
+def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant, plot_fn=None,
         measure=plateau_summary, on_viewer=None) -> dict:
     """Load the models, walk, write the results (whatever stops the walk).
 
@@ -362,7 +405,8 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
     :class:`VelocityProfile` or a path follower; ``command.ends[-1]``: the default end time);
     ``measure(walker, command, series) -> dict``: what the example reports (``series``: the time
     series so far, name -> array); ``command.done`` True ends the run; ``on_viewer(viewer)``:
-    extra drawing once the viewer is open (examples/path.py draws its path).
+    extra drawing once the viewer is open (examples/path.py draws its path); ``plot_fn(series,
+    path)``: the figure (default: :func:`plot` with the run's title, windows and fall).
     """
     from tqdm import tqdm
 
@@ -454,10 +498,15 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,
         **measured,
     }
+    if plot_fn is None:
+        meta = {"title": run_title(args, draw), "plateaus": measured.get("plateaus", []),
+                "fell_at": sim_time if fell else None}
+        plot_fn = lambda s, p: plot(s, p, meta)  # noqa: E731
     summary = finish(out, summary, series, plot_fn)
     for pl in measured.get("plateaus", []):
         yaw = f" yaw rate {pl['yaw_rate']:.3f} rad/s" if pl.get("yaw_rate") is not None and pl["commanded_yaw_rate"] else ""
-        print(f"  plateau {pl['commanded']}: measured {pl['measured']} error {pl['error']}{yaw}")
+        fmt = (lambda xs: "--" if xs is None else "[" + ", ".join(f"{x:+.3f}" for x in xs) + "]")
+        print(f"  plateau {pl['commanded']}: measured {fmt(pl['measured'])} error {fmt(pl['error'])}{yaw}")
     return summary
 
 
