@@ -11,8 +11,8 @@ controller takes:
     v_x     = v_max * max(cos(alpha), 0) ** 2 * max(cos(alpha_far), 0) ** 2,
               then slowed near the end of the path
 
-with ``alpha_far`` the bearing of the point a braking distance ``v_max^2 / (2 accel)``
-beyond the target, so the robot slows down before a sharp corner and turns there (in place
+with ``alpha_far`` the bearing of the point a braking distance ``v_max^2 / (2 accel)`` plus
+``v_max * response_time`` (the walking robot's lag behind its command) beyond the target, so the robot slows down before a sharp corner and turns there (in place
 when ``|alpha| > turn_in_place``) instead of cutting it. A legged robot can also step
 sideways, and its walking direction is not exactly its heading (a biped turning crabs a few
 degrees), so the follower also commands
@@ -118,6 +118,8 @@ class PurePursuitConfig:
 
     Attributes:
         lookahead: distance along the path from the robot's projection to its target (m).
+        response_time: how long the robot takes to follow a change of command (s): the
+            corner preview looks this much further ahead.
         lateral_gain, vy_max: sideways command per metre of cross-track error (1/s) and its
             limit (m/s); 0 gain: no sideways command.
         v_max: forward speed on a straight (m/s).
@@ -138,12 +140,14 @@ class PurePursuitConfig:
     search_window: float = 0.5
     lateral_gain: float = 1.0
     vy_max: float = 0.15
+    response_time: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("lookahead", "v_max", "omega_max", "turn_in_place", "accel", "yaw_accel", "goal_tolerance",
                      "search_window", "vy_max"):
             check.positive(getattr(self, name), name)
         check.nonnegative(self.lateral_gain, "lateral_gain")
+        check.nonnegative(self.response_time, "response_time")
 
 
 class PurePursuit:
@@ -172,7 +176,7 @@ class PurePursuit:
         if remaining < cfg.goal_tolerance + 1e-9 and np.hypot(goal[0] - x, goal[1] - y) < cfg.goal_tolerance:
             self.finished = True
         target = path.point(self.s + cfg.lookahead)
-        far = path.point(self.s + cfg.lookahead + cfg.v_max**2 / (2 * cfg.accel))
+        far = path.point(self.s + cfg.lookahead + cfg.v_max**2 / (2 * cfg.accel) + cfg.v_max * cfg.response_time)
         if self.finished:
             want = np.zeros(3)
         else:
