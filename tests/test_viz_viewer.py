@@ -414,3 +414,17 @@ def test_any_robot_model(name):
     q = robot.q_stand
     forces = {c.name: (robot.frame_position(q, c.name), np.array([0.0, 0.0, 40.0])) for c in robot.contacts}
     assert viewer.update(0.0, q, com=robot.com(q), contact_forces=forces, force=True)
+
+
+def test_path_drawn_as_floor_segments(recorded):
+    viewer, channel = recorded
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    viewer.set_path(pts)
+    data = channel.last("set_object", f"{ROOT}/path")
+    array = data["object"]["geometries"][0]["data"]["attributes"]["position"]["array"]
+    segments = np.frombuffer(array.data, dtype=np.float32).reshape(-1, 3)  # each segment's two ends
+    np.testing.assert_allclose(segments, [[0, 0, 0.005], [1, 0, 0.005], [1, 0, 0.005], [1, 1, 0.005]])
+    with pytest.raises(ValueError, match="path points"):
+        viewer.set_path(np.array([[0.0, np.nan], [1.0, 0.0]]))
+    with pytest.raises(ValueError, match="path points"):
+        viewer.set_path(np.zeros((1, 2)))
