@@ -93,7 +93,7 @@ class WalkingConfig:
     yaw_limit_margin: float = 0.05
     # their weights in the QP (the task's gains come from wbc.leg_yaw)
     stance_yaw_weight: float = 0.2
-    swing_yaw_weight: float = 1.0
+    swing_yaw_weight: float = 0.5
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
     settle_time: float = 0.5
