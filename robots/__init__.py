@@ -116,17 +116,7 @@ def load(name: str, payload_mass: float = 0.0, payload_offset: tuple[float, floa
                               leg_mass_scale=leg_mass_scale, plant=plant)
     if not isinstance(name, str) or name not in _LOADERS:
         raise ValueError(f"unknown robot {name!r}; known robots: {', '.join(known_robots())}")
-    for arg, value in (("payload_mass", payload_mass), ("leg_mass_scale", leg_mass_scale)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
-            raise ValueError(f"bad variant of {name!r}: {arg} must be a number, got {value!r}")
-    try:
-        offset = tuple(float(x) for x in payload_offset)
-    except (TypeError, ValueError):
-        raise ValueError(f"bad variant of {name!r}: payload_offset must be 3 numbers, got {payload_offset!r}") from None
-    from .build import Variant
+    from .build import checked_variant
 
-    try:  # Variant checks every value (finite, in range) before anything is built
-        variant = Variant(float(payload_mass), offset, float(leg_mass_scale), plant)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"bad variant of {name!r}: {exc}") from None
+    variant = checked_variant(name, payload_mass, payload_offset, leg_mass_scale, plant)
     return _LOADERS[name](variant)

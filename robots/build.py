@@ -192,3 +192,18 @@ def _generate(desc: RobotDescription, paths: _EntryPaths, variant: Variant, stan
     write_atomic(paths.mjcf, to_mjcf(desc, plant=variant.plant))
     write_atomic(paths.urdf, to_urdf(desc))
     write_atomic(paths.stand, json.dumps({"keyframe": desc.keyframe, "base_pose": desc.base_pose.tolist()}, indent=1))
+
+
+def checked_variant(name: str, payload_mass, payload_offset, leg_mass_scale, plant):
+    """A checked :class:`robots.build.Variant` (ValueError naming the bad argument)."""
+    for arg, value in (("payload_mass", payload_mass), ("leg_mass_scale", leg_mass_scale)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
+            raise ValueError(f"bad variant of {name!r}: {arg} must be a number, got {value!r}")
+    try:
+        offset = tuple(float(x) for x in payload_offset)
+    except (TypeError, ValueError):
+        raise ValueError(f"bad variant of {name!r}: payload_offset must be 3 numbers, got {payload_offset!r}") from None
+    try:  # Variant checks every value (finite, in range) before anything is built
+        return Variant(float(payload_mass), offset, float(leg_mass_scale), plant)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"bad variant of {name!r}: {exc}") from None

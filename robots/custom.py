@@ -110,24 +110,7 @@ def description_from_urdf(path: str, spec: RobotSpec) -> RobotDescription:
     desc.name = spec.name
     desc.friction = float(spec.friction)
     joints = {j.name: j for j in desc.joints}
-    _check_globs("actuated", spec.actuated, joints)
-    for table in ("torque_limits", "gears", "armature", "damping"):
-        _check_globs(table, list(getattr(spec, table)), joints)
-    for j in desc.joints:
-        arm, damp = spec.lookup("armature", j.name), spec.lookup("damping", j.name)
-        if arm is not None:
-            j.armature = arm
-        if damp is not None:
-            j.damping = damp
-        if not spec.is_actuated(j.name):
-            continue
-        limit = spec.lookup("torque_limits", j.name)
-        if limit is None:
-            limit = urdf.joints[j.name].effort
-        if not limit:
-            raise SpecError(f"torque_limits: no limit for joint {j.name!r} (the URDF has no effort)")
-        gear = spec.lookup("gears", j.name) or 1.0
-        desc.actuators.append(Actuator(j.name.removesuffix("_joint"), j.name, gear, float(limit) / gear))
+    _apply_joint_tables(desc, spec, joints, {n: j.effort for n, j in urdf.joints.items()}, "the URDF has no effort")
     frames = massless_frames(urdf)
     for i, foot in enumerate(spec.feet):
         desc.contacts += _foot_contacts(desc, frames, foot, f"feet[{i}]", source)
@@ -176,30 +159,39 @@ def _apply_stand(desc: RobotDescription, spec: RobotSpec, joints: dict) -> None:
     desc.base_pose = np.array([0.0, 0.0, float(spec.stand.height), 0.0, 0.0, 0.0, 1.0])
 
 
-def _variant(name: str, payload_mass, payload_offset, leg_mass_scale, plant):
-    """A checked :class:`robots.build.Variant` (ValueError naming the bad argument)."""
-    from .build import Variant
+def _apply_joint_tables(desc: RobotDescription, spec: RobotSpec, joints: dict, file_limits: dict,
+                        missing: str) -> None:
+    """The spec's actuated joints, torque limits, gears, armature and damping onto ``desc``
+    (torque limits the spec does not give come from ``file_limits``, joint -> N m; ``missing``
+    says why a joint has none)."""
+    _check_globs("actuated", spec.actuated, joints)
+    for table in ("torque_limits", "gears", "armature", "damping"):
+        _check_globs(table, list(getattr(spec, table)), joints)
+    for j in desc.joints:
+        arm, damp = spec.lookup("armature", j.name), spec.lookup("damping", j.name)
+        if arm is not None:
+            j.armature = arm
+        if damp is not None:
+            j.damping = damp
+        if not spec.is_actuated(j.name):
+            continue
+        limit = spec.lookup("torque_limits", j.name)
+        if limit is None:
+            limit = file_limits.get(j.name)
+        if not limit:
+            raise SpecError(f"torque_limits: no limit for joint {j.name!r} ({missing})")
+        gear = spec.lookup("gears", j.name) or 1.0
+        desc.actuators.append(Actuator(j.name.removesuffix("_joint"), j.name, gear, float(limit) / gear))
 
-    for arg, value in (("payload_mass", payload_mass), ("leg_mass_scale", leg_mass_scale)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
-            raise ValueError(f"bad variant of {name!r}: {arg} must be a number, got {value!r}")
-    try:
-        offset = tuple(float(x) for x in payload_offset)
-    except (TypeError, ValueError):
-        raise ValueError(f"bad variant of {name!r}: payload_offset must be 3 numbers, got {payload_offset!r}") from None
-    try:  # Variant checks every value (finite, in range) before anything is built
-        return Variant(float(payload_mass), offset, float(leg_mass_scale), plant)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"bad variant of {name!r}: {exc}") from None
 
 
 def from_description(desc: RobotDescription, spec: RobotSpec, sources: list[str], payload_mass: float = 0.0,
                      payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.15), leg_mass_scale: float = 1.0,
                      plant=None):
     """Build (or take from the cache) the :class:`RobotModel` of a description made from ``spec``."""
-    from .build import build_model
+    from .build import build_model, checked_variant
 
-    variant = _variant(spec.name, payload_mass, payload_offset, leg_mass_scale, plant)
+    variant = checked_variant(spec.name, payload_mass, payload_offset, leg_mass_scale, plant)
     if leg_mass_scale != 1.0 and not spec.leg_links:
         raise ValueError(f"bad variant of {spec.name!r}: leg_mass_scale needs leg_links in the spec")
     return build_model(desc, sources, variant, stand_free_joints=list(spec.stand.free_joints),
@@ -341,22 +333,7 @@ def description_from_mjcf(path: str, spec: RobotSpec) -> RobotDescription:
         joint_limit[name] = float(max(abs(rng[0]), abs(rng[1])))
     desc = RobotDescription(spec.name, bodies, base_frame=spec.base, friction=float(spec.friction))
     joints = {j.name: j for j in desc.joints}
-    _check_globs("actuated", spec.actuated, joints)
-    for table in ("torque_limits", "gears", "armature", "damping"):
-        _check_globs(table, list(getattr(spec, table)), joints)
-    for j in desc.joints:
-        arm, damp = spec.lookup("armature", j.name), spec.lookup("damping", j.name)
-        if arm is not None:
-            j.armature = arm
-        if damp is not None:
-            j.damping = damp
-        if not spec.is_actuated(j.name):
-            continue
-        limit = spec.lookup("torque_limits", j.name) or joint_limit.get(j.name)
-        if not limit:
-            raise SpecError(f"torque_limits: no limit for joint {j.name!r} (no motor on it in {source})")
-        gear = spec.lookup("gears", j.name) or 1.0
-        desc.actuators.append(Actuator(j.name.removesuffix("_joint"), j.name, gear, float(limit) / gear))
+    _apply_joint_tables(desc, spec, joints, joint_limit, f"no motor on it in {source}")
     for i, foot in enumerate(spec.feet):
         desc.contacts += _foot_contacts(desc, {}, foot, f"feet[{i}]", source)
     for i, lc in enumerate(spec.loops):
