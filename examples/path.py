@@ -79,6 +79,9 @@ class PathCommand:
         self.t_finished: float | None = None
         self.done = False
         self.viewer = None  # set by examples/path.py's --viz: the path is drawn once laid out
+        from robots.spatial import base_yaw
+
+        self._base_yaw = base_yaw
         self.smoothing = smoothing
         self._poses: deque = deque()
         self._yaw = None  # unwrapped yaw
@@ -96,7 +99,7 @@ class PathCommand:
 
     def __call__(self, t: float, dt: float, state) -> np.ndarray:
         q = state.q
-        yaw = float(np.arctan2(2 * (q[6] * q[5] + q[3] * q[4]), 1 - 2 * (q[4] ** 2 + q[5] ** 2)))
+        yaw = self._base_yaw(q)
         self._yaw = yaw if self._yaw is None else self._yaw + float(np.angle(np.exp(1j * (yaw - self._yaw))))
         pose = np.array([q[0], q[1], self._yaw])
         if self.path is None:

@@ -244,7 +244,9 @@ def plot(series: dict[str, np.ndarray], path: str, meta: dict | None = None) -> 
             ax[4].plot(st, theta[:, 7] - base[7], label=f"C2 {axis} (m/s)")
     if "v_cmd" in series and series["v_cmd"].shape[1] > 2 and np.any(series["v_cmd"][:, 2] != 0):  # turning
         q = series["q"]
-        yaw = np.unwrap(np.arctan2(2 * (q[:, 6] * q[:, 5] + q[:, 3] * q[:, 4]), 1 - 2 * (q[:, 4] ** 2 + q[:, 5] ** 2)))
+        from robots.spatial import base_yaw
+
+        yaw = np.unwrap(base_yaw(q))
         rate = np.gradient(yaw, t) if len(t) > 1 else np.zeros_like(t)
         k = max(len(t) // 2000, 1)
         ax[0].plot(t, series["v_cmd"][:, 2], "k-.", label="commanded wz (rad/s)")
@@ -391,10 +393,9 @@ def plateau_summary(walker: "WalkingController", profile: VelocityProfile, serie
 
 def heading_summary(walker: "WalkingController") -> dict:
     """The commanded and measured final base heading (rad) and their difference."""
-    yaw = walker.steps[-1].base_yaw if walker.steps else walker.base_heading
-    yaws = np.unwrap([s.base_yaw for s in walker.steps]) if walker.steps else np.array([yaw])
-    return {"final_heading_cmd_rad": float(walker.base_heading), "final_heading_rad": float(yaws[-1]),
-            "final_heading_error_rad": float(yaws[-1] - walker.base_heading)}
+    yaw = float(np.unwrap([s.base_yaw for s in walker.steps])[-1]) if walker.steps else walker.base_heading
+    return {"final_heading_cmd_rad": float(walker.base_heading), "final_heading_rad": yaw,
+            "final_heading_error_rad": yaw - float(walker.base_heading)}
 
 
 def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant, plot_fn=None,

@@ -70,14 +70,19 @@ class Path:
         arc lengths in ``[s_min, s_max]`` (so a path that crosses itself is followed in order)."""
         p = np.asarray(p, float)[:2]
         s_max = self.length if s_max is None else s_max
-        rel = p - self.points[:-1]
-        t = np.clip(np.einsum("ij,ij->i", rel, self._seg) / self._len**2, 0.0, 1.0)
-        s = self._s[:-1] + t * self._len
-        s = np.clip(s, s_min, s_max)
-        near = np.array([self.point(x) for x in s])
-        d = np.linalg.norm(near - p, axis=1)
+        start = self._s[:-1]
+        # per segment: the nearest point's parameter, kept inside the part of the segment in the window
+        lo = np.clip((s_min - start) / self._len, 0.0, 1.0)
+        hi = np.clip((s_max - start) / self._len, 0.0, 1.0)
+        t = np.einsum("ij,ij->i", p - self.points[:-1], self._seg) / self._len**2
+        t = np.minimum(np.maximum(t, lo), hi)
+        d = np.linalg.norm(self.points[:-1] + t[:, None] * self._seg - p, axis=1)
+        d[hi <= lo] = np.inf  # segments outside the window (a point window: the segment holding it)
+        if not np.isfinite(d).any():
+            s = min(max(float(s_min), 0.0), self.length)
+            return s, float(np.linalg.norm(self.point(s) - p))
         i = int(np.argmin(d))
-        return float(s[i]), float(d[i])
+        return float(start[i] + t[i] * self._len[i]), float(d[i])
 
     def point(self, s: float) -> np.ndarray:
         """(2,) the point at arc length ``s`` (clipped to the path)."""

@@ -28,6 +28,14 @@ def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
     return np.array([np.arctan2(rot[2, 1], rot[2, 2]), pitch, np.arctan2(rot[1, 0], rot[0, 0])])
 
 
+def base_yaw(q: np.ndarray) -> np.ndarray | float:
+    """Yaw (rad) of a free-flyer configuration ``q (..., nq)`` (Pinocchio order: position,
+    then the quaternion x, y, z, w at ``q[..., 3:7]``); float for one q, (n,) for (n, nq)."""
+    x, y, z, w = (q[..., i] for i in range(3, 7))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y**2 + z**2))
+    return float(yaw) if np.ndim(yaw) == 0 else yaw
+
+
 def matrix_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
     """Unit quaternion (4,) in (w, x, y, z) order of a rotation matrix (3, 3)."""
     m = rot

@@ -240,7 +240,6 @@ class WalkingController:
         self.base_heading = 0.0
         #: commanded heading of the swing foot at its touchdown (the next step's frame)
         self.next_heading = 0.0
-        self.yaw_rate = 0.0  # commanded yaw rate, rad/s
         self.velocity_bias = np.array(cfg.s2s_velocity_bias, dtype=float)  # (2,), may be changed live
         self.rz = np.eye(3)  # rotation of the current step's frame (yaw ``heading``)
         self._t_prev: float | None = None
@@ -381,8 +380,7 @@ class WalkingController:
         rot = rot_z(turn)[:2, :2]
         stance_y = self._foot_points[stance.value][:, 1]
         swing_y = (self._foot_points[stance.other.value] @ rot.T)[:, 1]
-        need = self.config.step_limits.lateral_min + max(sign * (stance_y.max() if sign > 0 else stance_y.min())
-                                                          - sign * (swing_y.min() if sign > 0 else swing_y.max()), 0.0)
+        need = self.config.step_limits.lateral_min + max(np.max(sign * stance_y) - np.min(sign * swing_y), 0.0)
         return u_y if sign * u_y >= need else sign * need
 
     def _set_yaw_references(self, stance: Stance, base_heading: float, swing_heading: float) -> None:
@@ -456,7 +454,6 @@ class WalkingController:
         # the commanded base heading turns at the commanded rate
         self.base_heading += wz * (t - self._t_prev)
         self._t_prev = t
-        self.yaw_rate = wz
         # --- gait: touchdown?
         swing = self.clock.stance.other.value
         impact = swing_contact_force.get(swing, 0.0) > cfg.touchdown_force
