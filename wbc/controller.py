@@ -96,6 +96,23 @@ class WbcConfig:
         self.weights.check()
 
 
+def leg_chain(robot: RobotModel, foot: str) -> list[int]:
+    """Pinocchio joint ids from ``foot``'s body up to (not including) the root, nearest first."""
+    model = robot.model
+    body = next(c.body for c in robot.contacts if c.foot == foot)
+    joint = model.frames[model.getFrameId(body)].parentJoint
+    chain = []
+    while joint > 0:
+        chain.append(joint)
+        joint = model.parents[joint]
+    return chain
+
+
+def joint_axis(model: pin.Model, data: pin.Data, joint: int) -> np.ndarray:
+    """(3,) world axis of the 1-DOF ``joint`` (its Jacobian column, after a Jacobian pass)."""
+    return pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[3:, model.joints[joint].idx_v]
+
+
 def leg_yaw_joints(robot: RobotModel, cache: KinematicsCache) -> dict[str, tuple[str, float]]:
     """foot -> (joint, sign): each leg's yaw joint and the sign of its axis along world z.
 
@@ -104,22 +121,16 @@ def leg_yaw_joints(robot: RobotModel, cache: KinematicsCache) -> dict[str, tuple
     ``cache`` (call it at the standing pose). Turning it by ``dq`` turns the foot relative to
     the base by ``sign * dq`` about z. Feet without one are left out.
     """
-    model, data = robot.model, cache.data
+    model = robot.model
     actuated = set(robot.actuated_joints)
-    body_of = {c.foot: c.body for c in robot.contacts}
     out: dict[str, tuple[str, float]] = {}
     for foot in robot.feet:
-        joint = model.frames[model.getFrameId(body_of[foot])].parentJoint
-        found = None
-        while joint > 0:
-            name, jm = model.names[joint], model.joints[joint]
-            if name in actuated and jm.nv == 1:
-                axis = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[3:, jm.idx_v]
+        for joint in reversed(leg_chain(robot, foot)):  # from the base down
+            if model.names[joint] in actuated and model.joints[joint].nv == 1:
+                axis = joint_axis(model, cache.data, joint)
                 if abs(axis[2]) > 0.9 * np.linalg.norm(axis) > 0:
-                    found = (name, float(np.sign(axis[2])))
-            joint = model.parents[joint]
-        if found is not None:
-            out[foot] = found
+                    out[foot] = (model.names[joint], float(np.sign(axis[2])))
+                    break
     return out
 
 

@@ -26,13 +26,12 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
 import planners
 from planners import Stance
 from robots import RobotModel
 
-from .controller import Gains, WbcConfig, WholeBodyController
+from .controller import Gains, WbcConfig, WholeBodyController, joint_axis, leg_chain
 from .qp import QPResult
 
 log = logging.getLogger(__name__)
@@ -296,15 +295,10 @@ class WalkingController:
     # ------------------------------------------------------------------ setup
     def _ankle_motor(self, foot: str) -> int:
         """Index (in the torque vector) of the actuated joint closest to the foot."""
-        model = self.robot.model
-        body = next(c.body for c in self.robot.contacts if c.foot == foot)
-        joint = model.frames[model.getFrameId(body)].parentJoint
         actuated = list(self.robot.actuated_joints)
-        while joint > 0:
-            name = model.names[joint]
-            if name in actuated:
-                return actuated.index(name)
-            joint = model.parents[joint]
+        for joint in leg_chain(self.robot, foot):
+            if self.robot.model.names[joint] in actuated:
+                return actuated.index(self.robot.model.names[joint])
         raise ValueError(f"no actuated joint drives foot {foot!r}")
 
     @staticmethod
@@ -329,7 +323,7 @@ class WalkingController:
             return np.zeros(3)
         model, data = self.robot.model, self.cache.data
         joint = model.getJointId(self.robot.actuated_joints[self.ankle_motor[foot]])
-        axis = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[3:, model.joints[joint].idx_v]
+        axis = joint_axis(model, data, joint)
         origin = data.oMi[joint].translation
         front, back = (self.cache.placement(self.cache.frame_id(c)).translation for c in points)
         line = front - back
