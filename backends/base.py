@@ -217,6 +217,7 @@ class Backend(ABC):
         self._saturated = np.zeros(self.nu, dtype=bool)
         self._saturation_count = 0
         self._closed = False
+        self._com_data = None  # Pinocchio data of com() (made on first use)
         # plant error on actuation and measurement (a randomized plant, see robots.randomize)
         plant = getattr(robot, "plant", None)
         self.plant = plant
@@ -334,6 +335,20 @@ class Backend(ABC):
         self._check_open()
         q, v = self._engine_state()
         return State(self.time, q, v)
+
+    def com(self) -> np.ndarray:
+        """(3,) the plant's centre of mass in the world (m), from the simulated model itself
+        (masses and geometry the controller may not know), at the current true state.
+
+        The default computes it with Pinocchio on the plant's own description; an engine whose
+        plant is not that description (a user's model file) overrides it with the engine's."""
+        self._check_open()
+        import pinocchio as pin
+
+        q, _ = self._engine_state()
+        if self._com_data is None:
+            self._com_data = self.robot.model.createData()
+        return np.array(pin.centerOfMass(self.robot.model, self._com_data, q), dtype=float)
 
     def measured_state(self) -> State:
         """The state the robot's sensors would report: :meth:`state` with the velocity bias and,

@@ -71,6 +71,7 @@ class MujocoBackend(Backend):
             mj_v.append(m.jnt_dofadr[mid])
         self._pin_q, self._pin_v = np.array(pin_q), np.array(pin_v)
         self._mj_q, self._mj_v = np.array(mj_q), np.array(mj_v)
+        self._root_id = int(m.body_rootid[self._base_id])  # the tree the robot's base belongs to
         self._free_q = None if config.fixed_base else int(m.jnt_qposadr[m.body_jntadr[self._base_id]])
         self._free_v = None if config.fixed_base else int(m.jnt_dofadr[m.body_jntadr[self._base_id]])
 
@@ -96,6 +97,14 @@ class MujocoBackend(Backend):
                  robot.name, m.nq, m.nv, config.sim_dt, self._substeps, config.slope, config.slope_axis,
                  config.fixed_base)
         self.reset()
+
+    def com(self) -> np.ndarray:
+        """(3,) the simulated model's centre of mass (m): MuJoCo's own, over the bodies under
+        the robot's base, at the current state (see :meth:`Backend.com`)."""
+        self._check_open()
+        mujoco.mj_kinematics(self.model, self.data)  # derived quantities only: the next step recomputes them
+        mujoco.mj_comPos(self.model, self.data)
+        return self.data.subtree_com[self._root_id].copy()
 
     # ------------------------------------------------------------------ hooks
     def _engine_reset(self, q: np.ndarray, v: np.ndarray) -> None:

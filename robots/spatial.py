@@ -83,3 +83,15 @@ def inverse(t: np.ndarray) -> np.ndarray:
 def transform_point(t: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Apply transform (4, 4) to point (3,)."""
     return t[:3, :3] @ np.asarray(p, dtype=float) + t[:3, 3]
+
+
+def base_roll_pitch(q: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float]:
+    """Roll and pitch (rad) of a free-flyer configuration ``q (..., nq)`` (quaternion x, y, z, w
+    at ``q[..., 3:7]``) in the URDF convention ``R = Rz(yaw) Ry(pitch) Rx(roll)``: the tilt of the
+    base about its heading frame's x and y axes. Floats for one q, (n,) arrays for (n, nq)."""
+    x, y, z, w = (q[..., i] for i in range(3, 7))
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x**2 + y**2))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    if np.ndim(roll) == 0:
+        return float(roll), float(pitch)
+    return roll, pitch
