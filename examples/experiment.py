@@ -27,9 +27,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import walk  # noqa: E402
-from common import (CONTROLLERS, RunGuard, TimeSeries, WallClock, add_plant_arguments, exit_status,  # noqa: E402
-                    finish, nonnegative_float, parser, plant_draw, plant_options, positive_float, positive_int,
-                    run_dir)
+from harness.cli import CONTROLLERS, add_plant_arguments, nonnegative_float, parser, plant_draw, plant_options, positive_float, positive_int
+from harness.recorder import TimeSeries
+from harness.results import RunGuard, WallClock, exit_status, finish, run_dir
 from runner import _worker_init, stop_workers  # noqa: E402
 FORWARD = "0:0:10,0.5:0:10,1.0:0:10"  # the forward plateaus of E1
 

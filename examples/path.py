@@ -20,8 +20,8 @@ from collections import deque
 
 import numpy as np
 
-from common import (CONTROLLERS, exit_status, parser, plant_draw, plant_options, positive_float, refuse,
-                    release_folder, run_dir)
+from harness.cli import CONTROLLERS, parser, plant_draw, plant_options, positive_float, refuse
+from harness.results import exit_status, release_folder, run_dir
 
 PATHS = ("square", "figure8")
 
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--speed", type=positive_float, default=0.4, help="forward speed on straights, m/s")
     p.add_argument("--yaw-rate", type=positive_float, default=0.6, help="yaw-rate limit, rad/s")
     p.add_argument("--lookahead", type=positive_float, default=0.35, help="pure-pursuit lookahead, m")
-    from common import add_plant_arguments
+    from harness.cli import add_plant_arguments
 
     add_plant_arguments(p)
     args = p.parse_args(argv)

@@ -30,7 +30,7 @@ sys.path[:0] = [os.path.dirname(_HERE), _HERE]  # the repo (robots, viz) and exa
 
 import robots  # noqa: E402  (light: the models load on robots.load)
 
-from common import ArgumentParser, nonnegative_float, positive_float  # noqa: E402
+from harness.cli import ArgumentParser, nonnegative_float, positive_float
 
 
 def parser() -> argparse.ArgumentParser:

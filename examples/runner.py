@@ -106,7 +106,7 @@ class LocalPool:
         (status ``interrupted``) before the pool closes.
         """
         if self.jobs == 1:
-            from common import stop_requested
+            from harness.results import stop_requested
 
             for s in specs:
                 rec = execute(s)

@@ -17,9 +17,10 @@ import time
 
 import numpy as np
 
-from common import (RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, exit_status, finish,
-                    finish_early, finite_float, nonnegative_float, parser, plant_draw, plant_options, positive_float,
-                    release_folder, run_dir)
+from harness.cli import add_plant_arguments, finite_float, nonnegative_float, parser, plant_draw, plant_options, positive_float
+from harness.recorder import TimeSeries
+from harness.results import RunGuard, WallClock, exit_status, finish, finish_early, release_folder, run_dir
+from harness.episode import contact_arrows
 
 FALL_HEIGHT_FRACTION = 0.7  # pelvis below 70 % of its standing height: fallen
 FALL_TILT_DEG = 45.0

@@ -32,8 +32,9 @@ import sys  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (CONTROLLERS, RunGuard, TimeSeries, WallClock, exit_status, finish, nonnegative_float,  # noqa: E402
-                    nonnegative_int, parser, positive_float, positive_int, run_dir, write_json)
+from harness.cli import CONTROLLERS, nonnegative_float, nonnegative_int, parser, positive_float, positive_int
+from harness.recorder import TimeSeries
+from harness.results import RunGuard, WallClock, exit_status, finish, run_dir, write_json
 from runner import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
 
 from robots.randomize import FACTORS  # noqa: E402  (numpy only)

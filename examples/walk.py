@@ -21,9 +21,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from common import (CONTROLLERS, RunGuard, TimeSeries, WallClock, add_plant_arguments, contact_arrows, exit_status,
-                    finish, finish_early, finite_float, nonnegative_float, parser, plant_draw, plant_options,
-                    positive_float, release_folder, run_dir)
+from harness.cli import CONTROLLERS, add_plant_arguments, finite_float, nonnegative_float, parser, plant_draw, plant_options, positive_float
+from harness.recorder import TimeSeries
+from harness.results import RunGuard, WallClock, exit_status, finish, finish_early, release_folder, run_dir
+from harness.episode import contact_arrows
 
 if TYPE_CHECKING:  # the heavy modules are imported after the command line is checked (--help is fast)
     import planners
@@ -488,7 +489,7 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
     summary = {
         **head, "fell": fell, **guard.fields(),
         "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else 0.0,
-        "ticks": len(series.columns.get("t", [])), "qp_failures": int(walker.wbc.qp.failures),
+        "ticks": series.rows("t"), "qp_failures": int(walker.wbc.qp.failures),
         "t_ssp": cfg.t_ssp, "z0": cfg.z0, "impact_time": args.impact_time, "gain": args.gain,
         "mean_step_duration_s": float(np.mean(np.diff([s.t for s in walker.steps]))) if len(walker.steps) > 1 else None, "gamma": args.gamma, "payload_kg": args.payload, "leg_scale": args.leg_scale,
         "slope_rad": args.slope, "drag": args.drag, "push": args.push, "velocity_bias": args.velocity_bias,

@@ -23,7 +23,7 @@ import pytest
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLES = os.path.join(REPO, "examples")
 sys.path.insert(0, EXAMPLES)
-import common  # noqa: E402
+from harness import cli, recorder, results  # noqa: E402
 
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([REPO, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
 
@@ -53,7 +53,7 @@ def load_results(out: str) -> tuple[dict, dict]:
         summary = json.load(fh)
     with np.load(os.path.join(out, "timeseries.npz")) as z:
         series = {k: z[k] for k in z.files}
-    for key in (*common.REQUIRED_KEYS, "status"):
+    for key in (*results.REQUIRED_KEYS, "status"):
         assert key in summary, key
     return summary, series
 
@@ -132,7 +132,7 @@ def test_exception_in_the_controller_leaves_error_results(tmp_path, monkeypatch)
     assert summary["status"] == returned["status"] == "error"
     assert "Injected: injected fault in WalkingController.update" in summary["message"]
     assert summary["ticks"] == 300 and len(series["t"]) == 300 and len(series["predicted_state"]) == 300
-    assert common.exit_status(summary) == 1
+    assert results.exit_status(summary) == 1
 
 
 def test_exception_in_the_engine_leaves_error_results(tmp_path, monkeypatch):
@@ -186,7 +186,7 @@ def test_experiment_interrupted_keeps_finished_runs_and_writes_its_comparison(tm
 def _take_default_folder(cwd: str, barrier, results) -> None:
     os.chdir(cwd)
     barrier.wait(timeout=120)  # all processes take their folder at the same moment
-    results.put(common.run_dir(Namespace(out=None, example="walk", overwrite=False)))
+    results.put(results.run_dir(Namespace(out=None, example="walk", overwrite=False)))
 
 
 def test_default_folders_are_distinct_for_runs_started_together(tmp_path):
@@ -222,28 +222,28 @@ def test_out_with_results_is_refused_unless_overwrite(tmp_path, capsys):
     (out / "plot.png").write_text("old")
     args = Namespace(out=str(out), example="walk", overwrite=False)
     with pytest.raises(SystemExit) as exc:
-        common.run_dir(args)
+        results.run_dir(args)
     assert exc.value.code == 2 and "already holds results" in capsys.readouterr().err
     args.overwrite = True
-    assert common.run_dir(args) == str(out)
+    assert results.run_dir(args) == str(out)
     assert not (out / "summary.json").exists() and not (out / "plot.png").exists()  # nothing of the old run mixes in
-    common.release_folder(str(out))
+    results.release_folder(str(out))
     sweep_like = tmp_path / "sweep"
     (sweep_like / "runs").mkdir(parents=True)
     (sweep_like / "summary.json").write_text("{}")
-    assert common.run_dir(Namespace(out=str(sweep_like), example="sweep", overwrite=False),
+    assert results.run_dir(Namespace(out=str(sweep_like), example="sweep", overwrite=False),
                           resume=lambda d: os.path.isdir(os.path.join(d, "runs"))) == str(sweep_like)
-    common.release_folder(str(sweep_like))
+    results.release_folder(str(sweep_like))
 
 
 def test_files_are_written_atomically(tmp_path):
-    series = common.TimeSeries()
+    series = recorder.TimeSeries()
     series.add(t=0.0, x=[1.0, 2.0])
-    common.finish(str(tmp_path), {k: 0 for k in common.REQUIRED_KEYS}, series, lambda s, path: open(path, "w").close())
+    results.finish(str(tmp_path), {k: 0 for k in results.REQUIRED_KEYS}, series, lambda s, path: open(path, "w").close())
     assert sorted(os.listdir(tmp_path)) == ["plot.png", "summary.json", "timeseries.npz"]  # no temporary left
     with open(tmp_path / "summary.json") as fh:
         assert json.load(fh)["status"] == "completed"
-    common.write_json(str(tmp_path / "x.json"), {"a": float("nan"), "b": [np.inf, 1.0]})
+    results.write_json(str(tmp_path / "x.json"), {"a": float("nan"), "b": [np.inf, 1.0]})
     assert json.loads((tmp_path / "x.json").read_text()) == {"a": None, "b": [None, 1.0]}  # standard JSON
 
 
@@ -417,7 +417,7 @@ def test_public_configs_refuse_bad_values():
     from wbc.controller import Gains, WbcConfig
     from wbc.walking import WalkingConfig
 
-    assert common.CONTROLLERS == planners.CONTROLLER_NAMES
+    assert cli.CONTROLLERS == planners.CONTROLLER_NAMES
     for kwargs in ({"gamma": -1.0}, {"gamma": float("nan")}, {"z0": float("inf")}, {"dead_zone": (0.0, -0.1)},
                    {"step_width": float("nan")}, {"gain": "pid"}, {"first_stance": "middle"}):
         with pytest.raises(ValueError, match=next(iter(kwargs))):

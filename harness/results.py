@@ -1,16 +1,17 @@
-"""What every example shares: the command line, the run folder and its three output files.
+"""A run's result folder: claiming it, its lock, the signals that stop a run, atomic files,
+the status of how the run ended and the one-screen summary.
 
-Every script in ``examples/`` takes ``--robot``, ``--backend mujoco|pybullet``,
-``--duration SECONDS``, ``--seed N``, ``--out DIR`` (default ``runs/<example>-<timestamp>``)
-and ``--viz``; prints a one-screen summary; and writes ``DIR/summary.json``,
-``DIR/timeseries.npz`` and ``DIR/plot.png``, also when the robot falls. ``summary.json``
-always holds ``fell``, ``sim_time_s``, ``wall_time_s``, ``realtime_factor``, ``ticks`` and
-``qp_failures`` plus what the example measures.
+A folder with a ``summary.json`` is a finished run: ``timeseries.npz`` and ``plot.png`` are
+written first, each to a temporary name renamed into place, ``summary.json`` last.
+``summary.json`` always holds ``status``, ``fell``, ``sim_time_s``, ``wall_time_s``,
+``realtime_factor``, ``ticks`` and ``qp_failures`` plus what the run measures.
+
+Process state: the open folder locks and the signal that asked this process to stop (a
+signal handler can only leave a flag); nothing else is global.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import logging
@@ -22,191 +23,58 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from .cli import refuse
 
 try:
     import fcntl
 except ImportError:  # not POSIX: no folder locks (default folders stay unique by mkdir)
     fcntl = None  # type: ignore[assignment]
 
-log = logging.getLogger("examples")
+if TYPE_CHECKING:
+    import argparse
 
-# the repository's packages (robots, wbc, planners, backends, viz) next to this folder, so the
-# examples run from a clone without an install too
-_REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if _REPO not in sys.path:
-    sys.path.insert(1, _REPO)
+    from .recorder import TimeSeries
+
+log = logging.getLogger(__name__)
 
 #: how a run ended (``summary.json["status"]``)
 STATUSES = ("completed", "fell", "interrupted", "error")
-
-BACKENDS = ("mujoco", "pybullet")
-#: ``planners.CONTROLLER_NAMES``, spelled out so that ``--help`` needs no import of planners
-#: (scipy); tests/test_faults.py checks that the two agree.
-CONTROLLERS = ("hlip", "adaptive-state", "adaptive-output")
 REQUIRED_KEYS = ("fell", "sim_time_s", "wall_time_s", "realtime_factor", "ticks", "qp_failures")
 #: the files of a result folder (a folder holding any of them holds results)
 RESULT_FILES = ("summary.json", "timeseries.npz", "plot.png")
-#: exit status of a refused command line (argparse's)
-USAGE_ERROR = 2
-
-
-def refuse(message: str) -> None:
-    """Print ``error: <message>`` as one line on stderr and exit with status 2."""
-    sys.stderr.write(f"error: {message}\n")
-    sys.stderr.flush()
-    raise SystemExit(USAGE_ERROR)
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """argparse with one-line errors: ``prog: error: <message> (--help: usage)``, exit status 2."""
-
-    def error(self, message: str):  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message} (--help: usage)\n")
-        sys.stderr.flush()
-        raise SystemExit(USAGE_ERROR)
-
-
-def finite_float(text: str) -> float:
-    """argparse type: a finite number."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
-    value = finite_float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
-
-
-def nonnegative_float(text: str) -> float:
-    """argparse type: a finite number >= 0."""
-    value = finite_float(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    value = nonnegative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return value
-
-
-def nonnegative_int(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
-def robot_choice(robots: tuple[str, ...], spec_files: bool):
-    """argparse type of ``--robot``: one of ``robots``, or (``spec_files``) a robot spec ``*.toml`` file."""
-    def parse(text: str) -> str:
-        if text in robots:
-            return text
-        if spec_files and text.lower().endswith(".toml"):
-            if not os.path.isfile(text):
-                raise argparse.ArgumentTypeError(f"robot spec file {text!r} not found")
-            return text
-        more = " or a robot spec .toml file" if spec_files else ""
-        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(robots)}{more})")
-
-    return parse
-
-
-def parser(example: str, description: str, robots: tuple[str, ...] = ("cassie",),
-           default_duration: float = 10.0, spec_files: bool = False) -> argparse.ArgumentParser:
-    """The common command line of the examples (add the example's own options to it).
-
-    ``spec_files``: ``--robot`` also takes the path of a robot spec TOML file (robots.spec).
-    """
-    p = ArgumentParser(prog=f"examples/{example}.py", description=description)
-    p.set_defaults(example=example)
-    metavar = "{" + ",".join(robots) + (",SPEC.toml}" if spec_files else "}")
-    p.add_argument("--robot", default=robots[0], type=robot_choice(robots, spec_files), metavar=metavar,
-                   help="robot to run (default %(default)s)")
-    p.add_argument("--backend", default="mujoco", choices=BACKENDS, help="physics engine (default %(default)s)")
-    p.add_argument("--duration", type=positive_float, default=default_duration, help="simulated seconds")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
-    p.add_argument("--out", default=None, help="output folder (default runs/<example>-<timestamp>); "
-                                                "a folder holding results is refused without --overwrite")
-    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
-    p.add_argument("--viz", nargs="?", const="new", default=None, metavar="ZMQ_URL",
-                   help="live meshcat view: start a server (default) or connect to ZMQ_URL")
-    return p
-
-
-def add_plant_arguments(p: argparse.ArgumentParser) -> None:
-    """``--plant-seed/--plant-factors/--plant-scale``: simulate a randomized plant (robots.draw_plant)."""
-    g = p.add_argument_group("plant (what the simulator runs; the controller keeps the nominal model)")
-    g.add_argument("--plant-seed", type=nonnegative_int, default=None,
-                   help="simulate the randomized plant drawn from this seed (default: the nominal plant)")
-    g.add_argument("--plant-factors", default="all",
-                   help="factors of model error drawn, 'all' or comma-separated names (default %(default)s)")
-    g.add_argument("--plant-scale", type=nonnegative_float, default=1.0,
-                   help="scale of the randomization ranges (1: the moderate ranges)")
-    g.add_argument("--plant", default=None, metavar="FILE",
-                   help="simulate your own plant file of the robot (MJCF, MuJoCo; docs/user-plant.md)")
-    g.add_argument("--plant-map", default=None, metavar="MAP", help="map TOML relating --plant to the robot model")
-
-
-def plant_options(args: argparse.Namespace, p: argparse.ArgumentParser) -> dict:
-    """``backends.make`` keyword arguments of ``--plant/--plant-map`` (checked here, before any work)."""
-    if args.plant is None and args.plant_map is None:
-        return {}
-    if args.plant is None or args.plant_map is None:
-        p.error("--plant and --plant-map go together (the plant file and its map TOML)")
-    for opt, path in (("--plant", args.plant), ("--plant-map", args.plant_map)):
-        if not os.path.isfile(path):
-            p.error(f"{opt} {path!r}: no such file")
-    if args.backend != "mujoco":
-        p.error(f"--plant needs --backend mujoco (a user plant file in {args.backend} is not supported yet)")
-    if getattr(args, "plant_seed", None) is not None:
-        p.error("--plant and --plant-seed exclude each other (your plant file, or a randomized one)")
-    return {"plant": args.plant, "plant_map": args.plant_map}
-
-
-def plant_draw(args: argparse.Namespace, p: argparse.ArgumentParser, robot_desc=None):
-    """The :class:`robots.PlantDraw` the plant options ask for (None: nominal); errors go to ``p.error``."""
-    if getattr(args, "plant_seed", None) is None:
-        return None
-    import robots
-
-    try:
-        if robot_desc is None:  # the draw is for the robot the run simulates
-            robot_desc = robots.nominal_description(args.robot)
-        ranges = robots.RandomizationRanges().scaled(args.plant_scale)
-        return robots.draw_plant(args.plant_seed, robot_desc, factors=args.plant_factors, ranges=ranges)
-    except ValueError as err:
-        p.error(str(err))
-
+#: statuses after which a run is not repeated when a batch resumes
+FINAL_STATUSES = ("completed", "fell")
 
 #: open lock files of the result folders this process writes (released by :func:`finish`)
 _FOLDER_LOCKS: dict[str, int] = {}
 #: signal handlers to restore when a folder is released (a run's folder is taken before its
 #: RunGuard starts: a signal in between is recorded, and the guard's first check stops the run)
 _FOLDER_SIGNALS: dict[str, dict] = {}
+#: the signal asking the runs of this process to stop (None: none); see :class:`RunGuard`
+_STOP: list[int | None] = [None]
+_GUARD_DEPTH = [0]
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def _record_signal(signum, frame) -> None:
     _STOP[0] = signum
     log.warning("%s: stopping the run as soon as it can write its results", _signal_name(signum))
+
+
+def stop_requested() -> int | None:
+    """The SIGINT/SIGTERM number that asked this process to stop, if one did (batches check it
+    between runs)."""
+    return _STOP[0]
 
 
 def _lock_folder(out: str) -> bool:
@@ -243,6 +111,7 @@ def release_folder(out: str) -> None:
 def run_dir(args: argparse.Namespace, resume: Callable[[str], bool] | None = None) -> str:
     """Create (or take) and return the output folder of this run, locked for this process.
 
+    ``args``: ``out`` (None: the default folder), ``example`` (its name) and ``overwrite``.
     The default ``runs/<example>-<timestamp>`` gets a ``-2``, ``-3``... suffix when taken (the
     folder is made with an exclusive mkdir, so runs started in the same millisecond, from any
     number of processes, get distinct folders). An ``--out`` holding results (``RESULT_FILES``)
@@ -292,24 +161,6 @@ def run_dir(args: argparse.Namespace, resume: Callable[[str], bool] | None = Non
     return out
 
 
-#: signal asking the runs of this process to stop (None: none); see :class:`RunGuard`
-_STOP: list[int | None] = [None]
-_GUARD_DEPTH = [0]
-
-
-def stop_requested() -> int | None:
-    """The SIGINT/SIGTERM number that asked this process to stop, if one did (batches check it
-    between runs)."""
-    return _STOP[0]
-
-
-def _signal_name(signum: int) -> str:
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f"signal {signum}"
-
-
 class RunGuard:
     """Records how a run ended, so its results are written whatever stops it.
 
@@ -342,7 +193,7 @@ class RunGuard:
             raise KeyboardInterrupt(_signal_name(signum))
         log.warning("%s: stopping at the end of this tick", _signal_name(signum))
 
-    def __enter__(self) -> "RunGuard":
+    def __enter__(self) -> RunGuard:
         _GUARD_DEPTH[0] += 1
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -412,49 +263,36 @@ def exit_status(summary: dict) -> int:
     return {"error": 1, "interrupted": 130}.get(summary.get("status", "completed"), 0)
 
 
-@dataclass
-class TimeSeries:
-    """Per-tick (or per-step) records, saved as one NPZ of stacked arrays."""
-
-    columns: dict[str, list] = field(default_factory=dict)
-
-    def add(self, **values) -> None:
-        rows = {k: np.array(v, dtype=float) for k, v in values.items()}  # copies: callers pass live buffers
-        for k, v in rows.items():
-            self.columns.setdefault(k, []).append(v)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.stack(v) for k, v in self.columns.items() if v}
-
-    def save(self, path: str) -> None:
-        """Write the NPZ atomically (a temporary file renamed to ``path``)."""
-        tmp = _temporary(path)
-        try:
-            np.savez_compressed(tmp, **self.arrays())
-            os.replace(tmp, path)
-        finally:
-            _discard(tmp)
-
-
-def _temporary(path: str) -> str:
+def temporary_path(path: str) -> str:
     """A temporary name next to ``path``, unique to this process and thread, same extension."""
     root, ext = os.path.splitext(path)
     return f"{root}.tmp{os.getpid()}-{threading.get_ident()}{ext}"
 
 
-def _discard(path: str) -> None:
+def discard(path: str) -> None:
+    """Remove ``path`` if it exists."""
     with contextlib.suppress(FileNotFoundError):
         os.remove(path)
 
 
-def _jsonable(x):
+def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` as a compressed NPZ, atomically (a temporary file renamed to ``path``)."""
+    tmp = temporary_path(path)
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+    finally:
+        discard(tmp)
+
+
+def jsonable(x):
     """JSON-ready copy of x; non-finite floats become None (standard JSON has no NaN)."""
     if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
+        return {k: jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     if isinstance(x, np.generic):
         x = x.item()
     if isinstance(x, float) and not math.isfinite(x):
@@ -464,13 +302,30 @@ def _jsonable(x):
 
 def write_json(path: str, data: dict) -> None:
     """Write ``data`` as standard JSON, atomically (a temporary file renamed into place)."""
-    tmp = _temporary(path)
+    tmp = temporary_path(path)
     try:
         with open(tmp, "w") as fh:
-            json.dump(_jsonable(data), fh, indent=2, allow_nan=False)
+            json.dump(jsonable(data), fh, indent=2, allow_nan=False)
         os.replace(tmp, path)
     finally:
-        _discard(tmp)
+        discard(tmp)
+
+
+def read_summary(out: str) -> dict | None:
+    """The ``summary.json`` of the run folder ``out`` (None: none, or not readable)."""
+    try:
+        with open(os.path.join(out, "summary.json")) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return None
+
+
+def finished_summary(out: str) -> dict | None:
+    """The summary of a finished run in ``out`` (status completed or fell), else None."""
+    summary = read_summary(out)
+    if summary is None:
+        return None
+    return summary if summary.get("status", "completed" if "fell" in summary else None) in FINAL_STATUSES else None
 
 
 def _placeholder_plot(path: str, text: str) -> None:
@@ -498,25 +353,27 @@ def _rounded(value):
 def finish(out: str, summary: dict, series: TimeSeries, plot: Callable[[dict[str, np.ndarray], str], None]) -> dict:
     """Write timeseries.npz, plot.png and then summary.json, each atomically (a temporary file
     renamed into place), summary.json last: a folder with a summary.json is a finished run.
-    Print the summary; release the folder (:func:`run_dir`); return the summary.
+    Print the summary (one screen); release the folder (:func:`run_dir`); return the summary.
 
-    A plot that fails is logged and recorded in ``summary["plot_error"]`` and plot.png says
-    so; the data are kept. SIGINT/SIGTERM while writing do not cut it short.
+    ``plot(arrays, path)`` draws the figure of the series' arrays into ``path``. A plot that
+    fails is logged and recorded in ``summary["plot_error"]`` and plot.png says so; the data
+    are kept. SIGINT/SIGTERM while writing do not cut it short.
     """
     missing = [k for k in REQUIRED_KEYS if k not in summary]
     if missing:
         raise ValueError(f"summary lacks the required keys {missing}")
-    summary = _jsonable(summary)
+    summary = jsonable(summary)
     summary.setdefault("status", "fell" if summary["fell"] else "completed")
     png = os.path.join(out, "plot.png")
     with _signals_held():
-        series.save(os.path.join(out, "timeseries.npz"))
+        arrays = series.arrays()
+        write_npz(os.path.join(out, "timeseries.npz"), arrays)
         import matplotlib
 
         matplotlib.use("Agg")
-        tmp = _temporary(png)
+        tmp = temporary_path(png)
         try:
-            plot(series.arrays(), tmp)
+            plot(arrays, tmp)
             os.replace(tmp, png)
         except Exception as err:  # a plot must never lose the run's data
             log.error("plot failed: %s", err)
@@ -527,7 +384,7 @@ def finish(out: str, summary: dict, series: TimeSeries, plot: Callable[[dict[str
             except Exception as err2:  # noqa: BLE001
                 log.error("placeholder plot failed too: %s", err2)
         finally:
-            _discard(tmp)
+            discard(tmp)
         write_json(os.path.join(out, "summary.json"), summary)
     release_folder(out)
     width = max(len(k) for k in summary)
@@ -543,6 +400,8 @@ def finish_early(out: str, head: dict, guard: RunGuard, wall_s: float,
     """Results of a run stopped before its first tick (while loading the models): summary.json
     with ``head`` (what the command line asked for), the guard's status and zero counts, an
     empty timeseries.npz and a plot.png saying why."""
+    from .recorder import TimeSeries
+
     summary = {**head, "fell": False, **guard.fields(), "sim_time_s": 0.0, "wall_time_s": wall_s,
                "realtime_factor": 0.0, "ticks": 0, "qp_failures": 0}
 
@@ -558,15 +417,15 @@ class WallClock:
     def __init__(self) -> None:
         self.start = time.perf_counter()
 
+    def restart(self) -> None:
+        self.start = time.perf_counter()
+
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
 
 
-def contact_arrows(cache, contacts) -> dict:
-    """Touching contact point -> (world position (3,), world force (3,)), for the viewer.
-
-    Args:
-        cache: the controller's :class:`wbc.KinematicsCache` of the tick (frame positions).
-        contacts: ``backend.contacts()``.
-    """
-    return {n: (cache.placement(cache.frame_id(n)).translation.copy(), c.force) for n, c in contacts.items() if c.active}
+def close_all(*closables) -> None:
+    """``close()`` each of ``closables`` that is not None (engines, viewers)."""
+    for c in closables:
+        if c is not None:
+            c.close()

@@ -1,0 +1,64 @@
+"""The time series of a run: named columns of float64 rows, saved as one NPZ.
+
+Each column is a preallocated array that doubles when full, so recording a row costs a copy
+into place (no per-row allocation, no stacking at the end). Columns grow independently: the
+per-tick columns get a row every tick, the per-step ones (``step_*``) one per touchdown.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .results import write_npz
+
+#: rows allocated for a new column (it doubles when full)
+INITIAL_ROWS = 1024
+
+
+class TimeSeries:
+    """Per-tick (or per-step) records: column name -> rows of one fixed shape, float64.
+
+    ``add(name=value, ...)`` appends one row to each named column (a scalar, a sequence or an
+    array; copied, so callers may pass live buffers). A column's row shape is fixed by its
+    first row; a row of another shape is a ValueError naming the column.
+    """
+
+    def __init__(self) -> None:
+        self._data: dict[str, np.ndarray] = {}
+        self._rows: dict[str, int] = {}
+
+    def add(self, **values) -> None:
+        for name, value in values.items():
+            buf = self._data.get(name)
+            n = self._rows.get(name, 0)
+            if buf is None:
+                row = np.asarray(value, dtype=float)
+                buf = self._data[name] = np.empty((INITIAL_ROWS, *row.shape))
+            elif n == len(buf):
+                grown = np.empty((2 * n, *buf.shape[1:]))
+                grown[:n] = buf
+                buf = self._data[name] = grown
+            if np.shape(value) != buf.shape[1:]:
+                raise ValueError(f"column {name!r}: row {n} has shape {np.shape(value)}, the column's rows "
+                                 f"{buf.shape[1:]}")
+            buf[n] = value
+            self._rows[name] = n + 1
+
+    def rows(self, name: str) -> int:
+        """Rows recorded in column ``name`` (0: none)."""
+        return self._rows.get(name, 0)
+
+    def __contains__(self, name: str) -> bool:
+        return self._rows.get(name, 0) > 0
+
+    def column(self, name: str) -> np.ndarray:
+        """The rows of ``name`` (n, ...) recorded so far (a view: valid until the next add)."""
+        return self._data[name][: self._rows[name]]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every column with rows, name -> (n, ...) array (views, valid until the next add)."""
+        return {k: self._data[k][:n] for k, n in self._rows.items() if n}
+
+    def save(self, path: str) -> None:
+        """Write the NPZ atomically (a temporary file renamed to ``path``)."""
+        write_npz(path, self.arrays())
