@@ -23,11 +23,21 @@ file by :func:`load_plant_map` (format: ``docs/user-plant.md``)::
     "left-roll-op" = "LeftHipRollMotor"      # shorthand: gear read from the plant actuator
 
     [contacts]
-    "left-toe" = ["LeftToe"]                 # one or more plant geoms
+    "left-toe" = ["LeftToe"]                 # one or more plant geoms (URDF: links), or
+    "left-heel" = { body = "LeftFoot" }      # every collision geom of a plant body
 
-The loader checks the file on its own (types, signs, finite numbers, unknown keys,
-duplicates); the names are checked against the robot and the plant by
-:class:`backends.user_plant.UserPlantBackend`.
+    [check]                                  # optional: the fit check (backends.plant_fit)
+    position = 0.005                         # any FitTolerance field
+    skip_bodies = ["left-achilles-rod"]      # same-named bodies left out of the FK comparison
+
+    [loops]                                  # PyBullet URDF plants only: the loop closures
+    "left-rod" = { body1 = "LeftRod", point1 = [0.5, 0, 0], body2 = "LeftHip", point2 = [0, 0, 0.045] }
+
+A plant geom may serve several contact points of one controller body (a sole for toe and
+heel): each floor contact on it goes to the nearest of those points. The loader checks the
+file on its own (types, signs, finite numbers, unknown keys, duplicates, tolerance names);
+the names are checked against the plant by :func:`backends.plant_files.check_plant_files`
+and against the robot by the backend (:class:`backends.user_plant.UserPlantBackend`).
 """
 
 from __future__ import annotations
@@ -35,15 +45,15 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from robots.spatial import rpy_to_matrix  # Rz(yaw) Ry(pitch) Rx(roll)
 
-__all__ = ["JointMap", "ActuatorMap", "PlantMap", "load_plant_map", "rpy_to_matrix"]
+__all__ = ["JointMap", "ActuatorMap", "LoopMap", "PlantMap", "load_plant_map", "rpy_to_matrix"]
 
-_TOP_KEYS = ("base_body", "base_offset", "floor", "joints", "actuators", "contacts")
+_TOP_KEYS = ("base_body", "base_offset", "floor", "joints", "actuators", "contacts", "check", "loops")
 
 
 @dataclass(frozen=True)
@@ -79,6 +89,24 @@ class ActuatorMap:
 
 
 @dataclass(frozen=True)
+class LoopMap:
+    """One loop closure of a plant whose file cannot hold it (URDF): ``point1`` on ``body1``
+    coincides with ``point2`` on ``body2``.
+
+    Attributes:
+        name: the loop's name (the map key).
+        body1, body2: plant link names.
+        point1, point2: (3,) points in those links' frames, m.
+    """
+
+    name: str
+    body1: str
+    point1: tuple[float, float, float]
+    body2: str
+    point2: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class PlantMap:
     """Names and conventions relating a user plant to the controller model (see the module docstring).
 
@@ -89,8 +117,13 @@ class PlantMap:
         base_offset_rpy: (3,) its orientation, roll-pitch-yaw, rad.
         joints: controller joint name -> :class:`JointMap`.
         actuators: controller actuated joint name -> :class:`ActuatorMap`.
-        contacts: controller contact point name -> plant geom names.
+        contacts: controller contact point name -> plant geom names (URDF plants: link names).
+        contact_bodies: controller contact point name -> plant body names whose collision
+            geoms are its contact geoms (with ``contacts``, if both are given).
         floor: plant floor geom names; None: every geom of the world body.
+        tolerance: ``[check]`` overrides of :class:`backends.plant_fit.FitTolerance` fields.
+        skip_bodies: plant body names left out of the fit check's FK comparison.
+        loops: loop closures of a URDF plant (``[loops]``).
         source: the file it was read from ("" if built in code).
     """
 
@@ -101,6 +134,10 @@ class PlantMap:
     base_offset_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     base_offset_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
     floor: tuple[str, ...] | None = None
+    contact_bodies: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    tolerance: dict[str, float] = field(default_factory=dict)
+    skip_bodies: tuple[str, ...] = ()
+    loops: tuple[LoopMap, ...] = ()
     source: str = ""
 
     @property
@@ -142,8 +179,27 @@ class PlantMap:
             gear = "" if am.gear is None else f", gear = {f(am.gear)}"
             lines.append(f"{s(name)} = {{ plant = {s(am.plant)}{gear} }}")
         lines += ["", "[contacts]"]
-        for name, geoms in self.contacts.items():
-            lines.append(f"{s(name)} = [{', '.join(s(g) for g in geoms)}]")
+
+        def names(xs) -> str:
+            return f"[{', '.join(s(x) for x in xs)}]"
+
+        for name in dict.fromkeys([*self.contacts, *self.contact_bodies]):
+            geoms, bodies = self.contacts.get(name), self.contact_bodies.get(name)
+            if bodies is None:
+                lines.append(f"{s(name)} = {names(geoms)}")
+            else:
+                lines.append(f"{s(name)} = {{ body = {names(bodies)}" + (f", geoms = {names(geoms)}" if geoms else "")
+                             + " }")
+        if self.tolerance or self.skip_bodies:
+            lines += ["", "[check]"]
+            lines += [f"{k} = {f(v)}" for k, v in self.tolerance.items()]
+            if self.skip_bodies:
+                lines.append(f"skip_bodies = {names(self.skip_bodies)}")
+        if self.loops:
+            lines += ["", "[loops]"]
+            for lp in self.loops:
+                lines.append(f"{s(lp.name)} = {{ body1 = {s(lp.body1)}, point1 = [{', '.join(f(x) for x in lp.point1)}], "
+                             f"body2 = {s(lp.body2)}, point2 = [{', '.join(f(x) for x in lp.point2)}] }}")
         return "\n".join(lines) + "\n"
 
 
@@ -275,16 +331,49 @@ def load_plant_map(path: str | os.PathLike) -> PlantMap:
     _unique_plant_names(rd, actuators, "actuators")
 
     contacts: dict[str, tuple[str, ...]] = {}
-    owner: dict[str, str] = {}
+    contact_bodies: dict[str, tuple[str, ...]] = {}
     for name, entry in rd.table(raw.get("contacts", {}), "[contacts]", tuple(raw.get("contacts", {}))).items():
-        contacts[name] = rd.names(entry, f"contacts.{name}")
-        for g in contacts[name]:
-            if g in owner:
-                raise rd.error("[contacts]", f"geom {g!r} listed for both {owner[g]!r} and {name!r}")
-            owner[g] = name
+        where = f"contacts.{name}"
+        if isinstance(entry, dict):
+            e = rd.table(entry, where, ("body", "geoms"))
+            if not e:
+                raise rd.error(where, "needs 'body' (plant bodies whose collision geoms touch the floor) or 'geoms'")
+            if "body" in e:
+                contact_bodies[name] = rd.names(e["body"], f"{where}.body")
+            if "geoms" in e:
+                contacts[name] = rd.names(e["geoms"], f"{where}.geoms")
+        else:
+            contacts[name] = rd.names(entry, where)
     if floor is not None:
-        clash = sorted(set(floor) & set(owner))
+        owner = {g for gs in contacts.values() for g in gs}
+        clash = sorted(set(floor) & owner)
         if clash:
             raise rd.error("floor", f"geom(s) {clash} are also robot contact geoms")
+
+    tolerance: dict[str, float] = {}
+    skip_bodies: tuple[str, ...] = ()
+    if "check" in raw:
+        from .plant_fit import FitTolerance   # the field names (plant_fit imports no engine)
+
+        allowed = tuple(f.name for f in fields(FitTolerance)) + ("skip_bodies",)
+        for key, value in rd.table(raw["check"], "[check]", allowed).items():
+            if key == "skip_bodies":
+                skip_bodies = rd.names(value, "check.skip_bodies")
+                continue
+            x = rd.number(value, f"check.{key}")
+            if x <= 0:
+                raise rd.error(f"check.{key}", f"must be > 0, got {value!r}")
+            tolerance[key] = x
+
+    loops: list[LoopMap] = []
+    for name, entry in rd.table(raw.get("loops", {}), "[loops]", tuple(raw.get("loops", {}))).items():
+        where = f"loops.{name}"
+        e = rd.table(entry, where, ("body1", "point1", "body2", "point2"))
+        missing = [k for k in ("body1", "point1", "body2", "point2") if k not in e]
+        if missing:
+            raise rd.error(where, f"missing {missing} (a loop is point1 on body1 = point2 on body2)")
+        loops.append(LoopMap(name, rd.name(e["body1"], f"{where}.body1"), rd.vector3(e["point1"], f"{where}.point1"),
+                             rd.name(e["body2"], f"{where}.body2"), rd.vector3(e["point2"], f"{where}.point2")))
     return PlantMap(base_body=base_body, joints=joints, actuators=actuators, contacts=contacts,
-                    base_offset_xyz=xyz, base_offset_rpy=rpy, floor=floor, source=path)
+                    base_offset_xyz=xyz, base_offset_rpy=rpy, floor=floor, contact_bodies=contact_bodies,
+                    tolerance=tolerance, skip_bodies=skip_bodies, loops=tuple(loops), source=path)

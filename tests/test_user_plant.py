@@ -285,7 +285,7 @@ def test_a_wrong_sign_is_refused_naming_the_joint(cassie, files, tmp_path):
     (lambda t: t.replace('floor = ["ground"]', 'floor = ["ground"]\ncolour = "red"'), ["unknown key", "colour"]),
     (lambda t: t.replace(f'"{plant_joint("left-yaw-op")}"', f'"{plant_joint("left-roll-op")}"', 1),
      ["used for both", plant_joint("left-roll-op")]),
-    (lambda t: t.replace('"left-heel" = [', '"left-heel" = ["G_LEFT_TOE", '), ["G_LEFT_TOE", "both"]),
+    (lambda t: t.replace('"right-heel" = [', '"right-heel" = ["G_LEFT_TOE", '), ["G_LEFT_TOE", "different controller bodies"]),
     (lambda t: re.sub(r'(?m)^"left-roll-op" = \{.*\n', "", t, count=1), ["must be mapped", "left-roll-op"]),
 ])
 def test_bad_maps_are_refused_with_clear_errors(cassie, files, tmp_path, edit, words):
