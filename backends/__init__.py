@@ -7,6 +7,7 @@
 A user's own plant file of the robot (MuJoCo MJCF) with a map TOML (``docs/user-plant.md``):
 
 >>> sim = backends.make("mujoco", robots.load("cassie"), plant="my_cassie.xml", plant_map="my_cassie.toml")  # doctest: +SKIP
+>>> backends.check_plant_files("my_cassie.xml", "my_cassie.toml", "mujoco", robot="cassie")  # cheap, before a run  # doctest: +SKIP
 
 Other engines: :func:`register` a factory, then :func:`make` accepts its name.
 
@@ -22,8 +23,10 @@ from collections.abc import Callable
 
 from .base import Backend, Contact, FloorContact, SimConfig, State
 from .disturbances import pulse, ramp
+from .plant_files import check_plant_files
 
-__all__ = ["make", "available", "register", "unregister", "Backend", "State", "Contact", "FloorContact", "SimConfig", "ramp", "pulse"]
+__all__ = ["make", "available", "register", "unregister", "Backend", "State", "Contact", "FloorContact", "SimConfig", "ramp",
+           "pulse", "check_plant_files"]
 
 
 def _mujoco():

@@ -202,6 +202,13 @@ def main(argv: list[str] | None = None) -> dict:
             p.error(f"{opt} {path!r}: no such file")
     if args.plant and args.backend != "mujoco":
         p.error("--plant needs --backend mujoco")
+    if args.plant:
+        import backends  # plant file and map checked now, before any run folder
+
+        try:
+            backends.check_plant_files(args.plant, args.plant_map, args.backend, robot=getattr(args, "robot", None))
+        except ValueError as err:
+            p.error(str(err))
     if args.first_plant < 0 or (args.plant_seeds and min(args.plant_seeds) < 0):
         p.error("plant seeds must be >= 0")
     if args.jobs is not None and args.jobs < 1:

@@ -149,6 +149,12 @@ def plant_options(args: argparse.Namespace, p: argparse.ArgumentParser) -> dict:
         p.error(f"--plant needs --backend mujoco (a user plant file in {args.backend} is not supported yet)")
     if getattr(args, "plant_seed", None) is not None:
         p.error("--plant and --plant-seed exclude each other (your plant file, or a randomized one)")
+    import backends  # plant file and map against each other (no controller model, no run folder yet)
+
+    try:
+        backends.check_plant_files(args.plant, args.plant_map, args.backend, robot=getattr(args, "robot", None))
+    except ValueError as err:
+        p.error(str(err))
     return {"plant": args.plant, "plant_map": args.plant_map}
 
 
