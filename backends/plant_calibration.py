@@ -95,6 +95,9 @@ def calibrate_report(robot, plant, plant_map, backend: str = "mujoco") -> Calibr
             child_name, child = sim.probe_child_body(j)
             fids = [i for i, f in enumerate(model.frames) if f.type == pin.FrameType.BODY and f.parentJoint == jid
                     and f.name == child_name]
+            if child_name in sim.plant_map.skip_bodies:
+                out.unchecked.append((j, f"offset: plant body {child_name!r} is in skip_bodies"))
+                continue
             if not fids:
                 out.unchecked.append((j, f"offset: plant body {child_name!r} has no namesake in the model"))
                 continue
