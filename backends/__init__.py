@@ -47,6 +47,12 @@ def _user_plant():
     return UserPlantBackend
 
 
+def _user_plant_pybullet():
+    from .user_plant_pybullet import UserPlantPybulletBackend
+
+    return UserPlantPybulletBackend
+
+
 _BUILTIN = ("mujoco", "pybullet")
 _BACKENDS: dict[str, Callable[[], Callable[..., Backend]]] = {"mujoco": _mujoco, "pybullet": _pybullet}
 
@@ -105,9 +111,10 @@ def make(name: str, robot, *, control_dt: float = 0.001, sim_dt: float = 0.0005,
         friction: robot-floor sliding friction coefficient (default: the randomized plant's
             floor friction if ``robot.plant`` drew one, else 1).
         fixed_base: weld the pelvis to the world (at the pose given to reset).
-        plant: a user's own plant file of the robot (MJCF, ``"mujoco"`` only): simulate it instead
-            of stepwise's generated model (:class:`backends.user_plant.UserPlantBackend`); state
-            and torques stay in ``robot``'s conventions. Needs ``plant_map``.
+        plant: a user's own plant file of the robot (MJCF with ``"mujoco"``, URDF with ``"pybullet"``):
+            simulate it instead of stepwise's generated model (:class:`backends.user_plant.UserPlantBackend`,
+            :class:`backends.user_plant_pybullet.UserPlantPybulletBackend`); state and torques stay in
+            ``robot``'s conventions. Needs ``plant_map``.
         plant_map: path of the map TOML (or a :class:`backends.plant_map.PlantMap`) relating
             ``plant`` to ``robot``; see ``docs/user-plant.md``. The fit is checked on creation.
         **engine_options: engine-specific settings, passed to the backend class: PyBullet takes
@@ -143,10 +150,7 @@ def _resolve_factory(key: str, plant, plant_map, engine_options: dict) -> tuple[
         if plant_map is not None:
             raise ValueError("plant_map given without plant (the user's plant file)")
         return _BACKENDS[key](), engine_options
-    if key == "pybullet":
-        raise ValueError("a user plant file (plant=...) is not supported with the 'pybullet' backend yet; use "
-                         "'mujoco' with an MJCF plant")
     if plant_map is None:
         raise ValueError(f"plant={os.fspath(plant)!r} needs plant_map= (the map TOML, see docs/user-plant.md)")
-    factory = _user_plant() if key == "mujoco" else _BACKENDS[key]()
+    factory = {"mujoco": _user_plant, "pybullet": _user_plant_pybullet}.get(key, _BACKENDS[key])()
     return factory, {"plant": plant, "plant_map": plant_map, **engine_options}

@@ -19,11 +19,25 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-__all__ = ["LoopCloser", "equality_rows"]
+__all__ = ["LoopCloser", "equality_rows", "weighted_step", "FREE_WEIGHT"]
 
 _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
 #: weight of a free (unmapped) dof's step relative to a target dof's: they move first
-_FREE_WEIGHT = 1e-6
+FREE_WEIGHT = 1e-6
+
+
+def weighted_step(r: np.ndarray, jac: np.ndarray, e: np.ndarray, winv: np.ndarray) -> np.ndarray:
+    """The step dx (n,) nearest to ``e`` (n,) in the metric diag(1 / winv) with ``r + jac dx = 0``.
+
+    Args:
+        r: (k,) constraint residual; jac: (k, n) its Jacobian over the moving coordinates.
+        e: (n,) the wanted step (targets minus current; 0 for free coordinates).
+        winv: (n,) inverse weights (1 for targets, 1 / FREE_WEIGHT for free coordinates).
+    """
+    if not r.size:
+        return e.copy()
+    lam = np.linalg.lstsq((jac * winv) @ jac.T, -r - jac @ e, rcond=1e-12)[0]
+    return e + winv * (jac.T @ lam)
 
 
 def equality_rows(m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
@@ -63,7 +77,7 @@ class LoopCloser:
         self.soft_q = np.asarray(self.soft_q, dtype=int)
         self.free_dofs = np.asarray(self.free_dofs, dtype=int)
         self._cols = np.concatenate([self.soft_dofs, self.free_dofs])
-        self._winv = np.concatenate([np.ones(self.soft_dofs.size), np.full(self.free_dofs.size, 1.0 / _FREE_WEIGHT)])
+        self._winv = np.concatenate([np.ones(self.soft_dofs.size), np.full(self.free_dofs.size, 1.0 / FREE_WEIGHT)])
         held = np.ones(self.model.nv, dtype=bool)
         held[self._cols] = False
         self._held = np.flatnonzero(held)
@@ -86,12 +100,7 @@ class LoopCloser:
             res = float(np.linalg.norm(r)) if r.size else 0.0
             e = np.zeros(cols.size)
             e[:self.soft_dofs.size] = targets - d.qpos[self.soft_q]
-            if not r.size:
-                step = e
-            else:
-                jc = jac[:, cols]
-                lam = np.linalg.lstsq((jc * winv) @ jc.T, -r - jc @ e, rcond=1e-12)[0]
-                step = e + winv * (jc.T @ lam)
+            step = weighted_step(r, jac[:, cols], e, winv)
             if res < tol and np.abs(step).max(initial=0.0) < step_tol:
                 break
             step *= min(1.0, max_step / (np.abs(step).max(initial=0.0) + 1e-300))
@@ -111,9 +120,5 @@ class LoopCloser:
         cols, winv = self._cols, self._winv
         vt = np.zeros(cols.size)
         vt[:self.soft_dofs.size] = targets
-        if r.size:
-            jc = jac[:, cols]
-            rhs = -jac[:, self._held] @ d.qvel[self._held] - jc @ vt
-            lam = np.linalg.lstsq((jc * winv) @ jc.T, rhs, rcond=1e-12)[0]
-            vt = vt + winv * (jc.T @ lam)
+        vt = weighted_step(jac[:, self._held] @ d.qvel[self._held], jac[:, cols], vt, winv)
         d.qvel[cols] = vt

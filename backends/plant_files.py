@@ -25,7 +25,7 @@ def check_plant_files(plant_path: str | os.PathLike, map_path, backend_name: str
     """Check a plant file and its map against each other (and the robot's names); return the map.
 
     Args:
-        plant_path: the plant file (MJCF for ``"mujoco"``).
+        plant_path: the plant file (MJCF for ``"mujoco"``, URDF for ``"pybullet"``).
         map_path: the map TOML (or a :class:`PlantMap`).
         backend_name: the engine the run uses.
         robot: the robot's name or spec file (``--robot``); its description (no model)
@@ -39,15 +39,18 @@ def check_plant_files(plant_path: str | os.PathLike, map_path, backend_name: str
         raise ValueError(f"plant file {plant_path}: no such file")
     pm = map_path if isinstance(map_path, PlantMap) else load_plant_map(map_path)
     where = pm.source or "the plant map"
-    if backend_name != "mujoco":
-        raise ValueError(f"plant file {plant_path}: a user plant needs the 'mujoco' backend (an MJCF file); "
-                         f"'{backend_name}' is not supported yet")
-    if pm.loops:
-        raise ValueError(f"{where}: [loops]: {pm.loops[0].name!r}: an MJCF plant holds its own loops (equality "
-                         f"constraints); [loops] is for URDF plants")
-    _check_mjcf(plant_path, pm, where)
+    if backend_name == "pybullet":
+        _check_urdf(plant_path, pm, where)
+    elif backend_name == "mujoco":
+        if pm.loops:
+            raise ValueError(f"{where}: [loops]: {pm.loops[0].name!r}: an MJCF plant holds its own loops (equality "
+                             f"constraints); [loops] is for URDF plants")
+        _check_mjcf(plant_path, pm, where)
+    else:
+        raise ValueError(f"plant file {plant_path}: a user plant needs the 'mujoco' (MJCF) or 'pybullet' (URDF) "
+                         f"backend, not {backend_name!r}")
     if robot is not None:
-        _check_robot_names(robot, pm, where)
+        _check_robot_names(robot, pm, where, urdf=backend_name == "pybullet")
     return pm
 
 
@@ -115,7 +118,51 @@ def _check_mjcf(plant_path: str, pm: PlantMap, where: str) -> None:
         find(obj.mjOBJ_BODY, name, "body", "check.skip_bodies")
 
 
-def _check_robot_names(robot: str, pm: PlantMap, where: str) -> None:
+def _check_urdf(plant_path: str, pm: PlantMap, where: str) -> None:
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(plant_path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ValueError(f"plant file {plant_path}: not a readable URDF: {exc}") from exc
+    if root.tag != "robot":
+        raise ValueError(f"plant file {plant_path}: not a URDF (top element <{root.tag}>, expected <robot>)")
+    links = {link.get("name"): link for link in root.findall("link")}
+    joints = {j.get("name"): j.get("type") for j in root.findall("joint")}
+    children = {j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None}
+    roots = [name for name in links if name not in children]
+    if pm.base_body not in links:
+        raise ValueError(f"{where}: base_body: plant link {pm.base_body!r} is not in {plant_path}")
+    if roots != [pm.base_body]:
+        raise ValueError(f"{where}: base_body: {pm.base_body!r} must be the URDF's root link (the root is {roots})")
+    for j, jm in pm.joints.items():
+        if jm.plant not in joints:
+            raise ValueError(f"{where}: joints.{j}: plant joint {jm.plant!r} is not in {plant_path}")
+        if joints[jm.plant] not in ("revolute", "continuous", "prismatic"):
+            raise ValueError(f"{where}: joints.{j}: plant joint {jm.plant!r} is {joints[jm.plant]!r}, not a revolute, "
+                             f"continuous or prismatic joint")
+    if pm.actuators:
+        name = next(iter(pm.actuators))
+        raise ValueError(f"{where}: actuators.{name}: a URDF plant has no actuators; leave [actuators] out (the torques "
+                         f"act on the mapped joints)")
+    if pm.floor is not None:
+        raise ValueError(f"{where}: floor: a URDF plant stands on the backend's own plane; leave floor out")
+    for point, names in [*pm.contacts.items(), *((p + ".body", b) for p, b in pm.contact_bodies.items())]:
+        for name in names:
+            if name not in links:
+                raise ValueError(f"{where}: contacts.{point}: plant link {name!r} is not in {plant_path}")
+            if links[name].find("collision") is None:
+                raise ValueError(f"{where}: contacts.{point}: plant link {name!r} has no <collision>")
+    for lp in pm.loops:
+        for key, name in (("body1", lp.body1), ("body2", lp.body2)):
+            if name not in links:
+                raise ValueError(f"{where}: loops.{lp.name}.{key}: plant link {name!r} is not in {plant_path}")
+    for name in pm.skip_bodies:
+        if name not in links:
+            raise ValueError(f"{where}: check.skip_bodies: plant link {name!r} is not in {plant_path}")
+
+
+def _check_robot_names(robot: str, pm: PlantMap, where: str, urdf: bool = False) -> None:
     import robots
 
     try:
@@ -133,10 +180,14 @@ def _check_robot_names(robot: str, pm: PlantMap, where: str) -> None:
     if missing:
         raise ValueError(f"{where}: [joints]: actuated and spring joints must be mapped; missing {missing[0]!r}"
                          + (f" and {len(missing) - 1} more" if len(missing) > 1 else ""))
+    if urdf:
+        if desc.loops and not pm.loops:
+            raise ValueError(f"{where}: [loops]: missing: URDF cannot hold loop closures and the robot {desc.name!r} "
+                             f"has {len(desc.loops)}")
     for j in pm.actuators:
         if j not in actuated:
             raise ValueError(f"{where}: actuators.{j}: {j!r} is not an actuated joint of the robot {desc.name!r}")
-    missing = [j for j in actuated if j not in pm.actuators]
+    missing = [] if urdf else [j for j in actuated if j not in pm.actuators]
     if missing:
         raise ValueError(f"{where}: [actuators]: no plant actuator for {missing[0]!r}"
                          + (f" and {len(missing) - 1} more" if len(missing) > 1 else ""))

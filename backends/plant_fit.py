@@ -56,9 +56,9 @@ class FitTolerance:
     contact_load: float = 0.9
 
 
-def tolerance_of(plant_map) -> FitTolerance:
-    """:class:`FitTolerance` with the fields the map's ``[check]`` table sets."""
-    return replace(FitTolerance(), **plant_map.tolerance)
+def tolerance_of(plant_map, defaults: FitTolerance | None = None) -> FitTolerance:
+    """``defaults`` (a :class:`FitTolerance`) with the fields the map's ``[check]`` table sets."""
+    return replace(defaults or FitTolerance(), **plant_map.tolerance)
 
 
 #: contact-point offsets above this are listed as model differences (m)
@@ -175,6 +175,7 @@ class FitProbe(Protocol):
     def probe_gravity(self) -> float: ...
     def probe_extra_damping(self, damping: float): ...
     def probe_advance(self, h: float) -> np.ndarray: ...
+    def probe_com_velocity(self) -> np.ndarray: ...
     def com(self) -> np.ndarray: ...
 
 
@@ -342,23 +343,22 @@ def _standing_load(robot, backend: FitProbe, rep: FitReport, settle_time: float,
     dt = backend.control_dt
     ticks = max(1, int(round(settle_time / dt)))
     tail = max(1, int(round(0.2 / dt)))
-    fz, mapped_fn, total_fn, com_z = [], [], [], []
+    fz, mapped_fn, total_fn, vz = [], [], [], []
     with backend.probe_extra_damping(settle_damping):
         for k in range(ticks):
             s = backend.state()
             backend.step(kp * (q_ref - s.q[iq]) - kd * s.v[iv])
-            if k >= ticks - tail - 2:
-                com_z.append(float(backend.com()[2]))
+            if k >= ticks - tail - 1:
+                vz.append(float(backend.probe_com_velocity()[2]))
                 fcs = backend.floor_contacts()
                 fz.append(sum(float(fc.force[2]) for fc in fcs))
                 total_fn.append(sum(fc.normal_force for fc in fcs))
                 mapped_fn.append(sum(fc.normal_force for fc in fcs if fc.point is not None))
-    # vertical COM velocity by differences at the window's ends; force balanced by the momentum change
-    vz0, vz1 = (com_z[1] - com_z[0]) / dt, (com_z[-1] - com_z[-2]) / dt
-    window = len(com_z) - 2
-    rep.normal_force = float(np.mean(fz[2:]) - rep.mass_plant * (vz1 - vz0) / (window * dt))
-    rep.normal_force_raw = float(np.mean(total_fn[2:]))
-    rep.contact_load = float(np.mean(mapped_fn[2:]) / max(np.mean(total_fn[2:]), 1e-12))
+    window = len(vz) - 1
+    # sum of vertical contact force over the window, balanced by the COM momentum change
+    rep.normal_force = float(np.mean(fz[1:]) - rep.mass_plant * (vz[-1] - vz[0]) / (window * dt))
+    rep.normal_force_raw = float(np.mean(total_fn[1:]))
+    rep.contact_load = float(np.mean(mapped_fn[1:]) / max(np.mean(total_fn[1:]), 1e-12))
     rep.height_drop = float(robot.q_stand[2] - backend.state().q[2])
 
 

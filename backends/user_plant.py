@@ -105,6 +105,8 @@ class UserPlantBackend(MujocoBackend):
     """
 
     name = "mujoco"
+    #: the fit check's defaults (the map's [check] table overrides them)
+    fit_defaults = FitTolerance()
 
     def __init__(self, robot, config: SimConfig, plant, plant_map, *, check: bool = True,
                  tolerance: FitTolerance | None = None) -> None:
@@ -147,7 +149,7 @@ class UserPlantBackend(MujocoBackend):
         self.reset()
         self._place_shared_points()
         if check:
-            tol = tolerance or tolerance_of(self.plant_map)
+            tol = tolerance or tolerance_of(self.plant_map, self.fit_defaults)
             self.fit_report = check_fit(robot, self, tol)
             log.info("user plant fit:\n%s", self.fit_report.format())
             if not self.fit_report.ok:
@@ -561,6 +563,11 @@ class UserPlantBackend(MujocoBackend):
             yield
         finally:
             m.dof_damping[:] = saved
+
+    def probe_com_velocity(self) -> np.ndarray:
+        """(3,) world velocity of the plant robot's COM (MuJoCo's subtree velocity), m/s."""
+        mujoco.mj_subtreeVel(self.model, self.data)
+        return self.data.subtree_linvel[self._top_id].copy()
 
     def probe_advance(self, h: float) -> np.ndarray:
         """Controller q (nq,) after integrating the plant's current qpos by its qvel over h (s); state unchanged."""

@@ -53,7 +53,7 @@ def fit_report(robot, backend: str, plant: str, plant_map):
     from backends.plant_fit import check_fit, tolerance_of
 
     with backends.make(backend, robot, plant=plant, plant_map=plant_map, check=False) as sim:
-        return check_fit(robot, sim, tolerance_of(sim.plant_map))
+        return check_fit(robot, sim, tolerance_of(sim.plant_map, sim.fit_defaults))
 
 
 def main(argv: list[str] | None = None) -> int:

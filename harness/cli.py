@@ -132,7 +132,8 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--plant-scale", type=nonnegative_float, default=1.0,
                    help="scale of the randomization ranges (1: the moderate ranges)")
     g.add_argument("--plant", default=None, metavar="FILE",
-                   help="simulate your own plant file of the robot (MJCF, MuJoCo; docs/user-plant.md)")
+                   help="simulate your own plant file of the robot (MJCF with mujoco, URDF with pybullet; "
+                        "docs/user-plant.md)")
     g.add_argument("--plant-map", default=None, metavar="MAP", help="map TOML relating --plant to the robot model")
 
 
@@ -145,8 +146,6 @@ def plant_options(args: argparse.Namespace, p: argparse.ArgumentParser) -> dict:
     for opt, path in (("--plant", args.plant), ("--plant-map", args.plant_map)):
         if not os.path.isfile(path):
             p.error(f"{opt} {path!r}: no such file")
-    if args.backend != "mujoco":
-        p.error(f"--plant needs --backend mujoco (a user plant file in {args.backend} is not supported yet)")
     if getattr(args, "plant_seed", None) is not None:
         p.error("--plant and --plant-seed exclude each other (your plant file, or a randomized one)")
     import backends  # plant file and map against each other (no controller model, no run folder yet)

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 RODS = ("left-achilles-rod", "right-achilles-rod")
+#: links of the URDF plant that keep stepwise's names (compared in FK)
+URDF_KEPT_LINKS = ("left-knee", "left-foot", "right-knee", "right-foot")
 
 
 @dataclass(frozen=True)
@@ -136,3 +138,46 @@ def identity_map(robot, pattern: Pattern, check: dict | None = None, skip_rods: 
         for k, v in table.items():
             lines.append(f"{k} = {v!r}" if not isinstance(v, list) else f"{k} = [{', '.join(repr(x) for x in v)}]")
     return "\n".join(lines).replace("'", '"') + "\n"
+
+
+def write_urdf_plant(robot, folder, tag: str, flipped: tuple[str, ...] = ()) -> tuple[str, str]:
+    """A URDF plant: stepwise's generated URDF with every joint and most links renamed (``P_<name>``;
+    the feet and knees keep their names, for the FK comparison) and the axes of ``flipped`` joints
+    negated, and its map (signs, ``[loops]`` from the robot's loop closures, contacts by link).
+    Returns (URDF path, map path)."""
+    tree = ET.parse(robot.urdf_path)
+    root = tree.getroot()
+
+    def link_name(name: str) -> str:
+        return name if name in URDF_KEPT_LINKS else "P_" + name
+
+    for link in root.findall("link"):
+        link.set("name", link_name(link.get("name")))
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        joint.set("name", "P_" + name)
+        for tag_ in ("parent", "child"):
+            joint.find(tag_).set("link", link_name(joint.find(tag_).get("link")))
+        if name in flipped:
+            joint.find("axis").set("xyz", _fmt(-_vec(joint.find("axis").get("xyz"))))
+            lim = joint.find("limit")
+            if lim is not None and lim.get("lower") is not None:
+                lo, hi = float(lim.get("lower")), float(lim.get("upper"))
+                lim.set("lower", _fmt(-hi))
+                lim.set("upper", _fmt(-lo))
+    urdf = str(folder / f"{tag}.urdf")
+    tree.write(urdf)
+    lines = ['base_body = "P_pelvis"', "", "[joints]"]
+    for j in robot.actuated_joints + robot.spring_joints:
+        lines.append(f'"{j}" = {{ plant = "P_{j}", sign = {-1 if j in flipped else 1} }}')
+    for j in (j for j in robot.passive_joints if "crank-joint" in j):   # pins the foot four-bar's branch
+        lines.append(f'"{j}" = {{ plant = "P_{j}", estimate = true }}')
+    lines += ["", "[contacts]"]
+    lines += [f'"{c.name}" = {{ body = "{link_name(c.body)}" }}' for c in robot.contacts]
+    lines += ["", "[loops]"]
+    for lc in robot.loops:
+        lines.append(f'"{lc.name}" = {{ body1 = "{link_name(lc.body1)}", point1 = [{", ".join(map(repr, map(float, lc.point1)))}], '
+                     f'body2 = "{link_name(lc.body2)}", point2 = [{", ".join(map(repr, map(float, lc.point2)))}] }}')
+    toml = folder / f"{tag}.toml"
+    toml.write_text("\n".join(lines) + "\n")
+    return urdf, str(toml)

@@ -303,7 +303,7 @@ def test_missing_files_and_unsupported_requests(cassie, files, tmp_path):
         backends.make("mujoco", cassie, plant=str(tmp_path / "none.xml"), plant_map=files[1])
     with pytest.raises(ValueError, match="needs plant_map"):
         backends.make("mujoco", cassie, plant=files[0])
-    with pytest.raises(ValueError, match="not supported.*pybullet"):
+    with pytest.raises(ValueError, match="not a URDF"):         # pybullet takes URDF plants
         backends.make("pybullet", cassie, plant=files[0], plant_map=files[1])
     with pytest.raises(ValueError, match="fixed_base"):
         backends.make("mujoco", cassie, plant=files[0], plant_map=files[1], fixed_base=True)

@@ -222,3 +222,57 @@ def test_walk_on_the_independent_plant(independent, tmp_path):
           f"steps {summary['steps']}, reset loop residual {summary['plant_reset_loop_residual_m']:.2e} m")
     assert summary["status"] == "completed" and not summary["fell"] and summary["steps"] >= 6
     assert summary["plant_reset_loop_residual_m"] <= 1e-6
+
+
+# ---------------------------------------------------------------- PyBullet: a URDF plant with [loops]
+URDF_FLIPPED = ("left-knee-op", "right-tarsus-spring-joint")
+
+
+@pytest.fixture(scope="module")
+def urdf_plant(cassie, folder):
+    from plant_patterns import write_urdf_plant
+
+    return write_urdf_plant(cassie, folder, "urdf-plant", flipped=URDF_FLIPPED)
+
+
+def test_pybullet_urdf_plant_with_loops_fits_and_stands(cassie, urdf_plant):
+    wbc = pytest.importorskip("wbc")
+    urdf, toml = urdf_plant
+    backends.check_plant_files(urdf, toml, "pybullet", robot="cassie")
+    with backends.make("pybullet", cassie, plant=urdf, plant_map=toml) as sim:
+        rep = sim.fit_report
+        print("\npybullet URDF plant:\n" + rep.format())
+        assert rep.ok, rep.problems
+        assert len(rep.matched_bodies) == 4 and rep.fk_position[1] < 1e-6 and rep.fk_angle[1] < 1e-6
+        assert rep.contact_surface[1] < 1e-6 and rep.com < 1e-6 and rep.reset_loop <= 1e-6 and rep.loop < 1e-5
+        assert rep.axis_by_joint["left-knee-op"] < 1e-9       # the flipped axis, undone by the map's sign
+        assert len(sim.loop_constraints) == len(cassie.loops)
+        rng = np.random.default_rng(2)
+        q = cassie.random_configuration(rng)
+        sim.reset(q)
+        assert sim.reset_loop_residual <= 1e-6
+        assert np.abs(pin.difference(cassie.model, q, sim.state().q)).max() < 1e-6
+        ctrl = wbc.WholeBodyController(cassie)
+        q0 = ctrl.equilibrium_configuration(cassie.q_stand)
+        sim.reset(q0)
+        ctrl.reset_references(q0)
+        worst = 0.0
+        for _ in range(500):
+            s = sim.measured_state()
+            sim.step(ctrl.compute(s.q, s.v).tau)
+            worst = max(worst, abs(s.q[2] - q0[2]))
+        assert worst < 0.03
+        assert {fc.point for fc in sim.floor_contacts()} <= {c.name for c in cassie.contacts} | {None}
+
+
+def test_pybullet_urdf_plant_needs_its_loops(cassie, urdf_plant, tmp_path):
+    urdf, toml = urdf_plant
+    text = Path(toml).read_text()
+    no_loops = tmp_path / "no-loops.toml"
+    no_loops.write_text(text[:text.index("[loops]")])
+    with pytest.raises(ValueError, match=r"no-loops.toml: \[loops\]: missing"):
+        backends.check_plant_files(urdf, str(no_loops), "pybullet", robot="cassie")
+    bad_link = tmp_path / "bad-link.toml"
+    bad_link.write_text(text.replace('body2 = "P_left-hip-pitch"', 'body2 = "P_left-hip-pich"'))
+    with pytest.raises(ValueError, match=r"loops\.left-pitch-rod-joint\.body2: plant link 'P_left-hip-pich'"):
+        backends.make("pybullet", cassie, plant=urdf, plant_map=str(bad_link))
