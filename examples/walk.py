@@ -417,6 +417,7 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
     from wbc.walking import WalkingController
 
     sim = viewer = None
+    plant_reset_residual = None  # a user plant's own loop residual after the reset, m
     series = TimeSeries()
     fell, n_recorded = False, 0
     clock = WallClock()
@@ -427,6 +428,7 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
         sim = backends.make(args.backend, plant, slope=args.slope, **user_plant)
         walker = WalkingController(nominal, cfg)
         sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
+        plant_reset_residual = getattr(sim, "reset_loop_residual", None)
         sim.set_external_force(pelvis_force(drag, pushes, cfg.settle_time + cfg.launch_time))
         duration = args.duration or float(command.ends[-1])
         if args.viz:
@@ -495,6 +497,7 @@ def run(args, out: str, head: dict, cfg, command, drag, pushes, draw, user_plant
         "slope_rad": args.slope, "drag": args.drag, "push": args.push, "velocity_bias": args.velocity_bias,
         "plant": None if draw is None else draw.to_dict(), "plant_file": args.plant, "plant_map": args.plant_map,
         "plant_mass_kg": plant.total_mass if not user_plant else None,
+        "plant_reset_loop_residual_m": plant_reset_residual,
         "safeguards": args.safeguards, "learning": {**walker.stepping.diagnostics(), "frozen_steps_by_reason": dict(walker.frozen_steps)},
         "steps": len(walker.steps), "estimator_updates": walker.stepping.sagittal.n_updates,
         "estimator_refusals": walker.stepping.sagittal.n_refused + walker.stepping.lateral.n_refused,
