@@ -13,7 +13,6 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, replace
 
-import numpy as np
 
 from .base import SimConfig
 from .plant_fit import joint_axes

@@ -75,7 +75,7 @@ def _quat_wxyz(rot: np.ndarray) -> np.ndarray:
 
 
 def collision_geoms(m: mujoco.MjModel, body: int, floor: list[int]) -> list[int]:
-    """Geoms of plant body ``body`` that can collide with one of the ``floor`` geoms (MuJoCo's contype/conaffinity test)."""
+    """Geoms of plant body ``body`` that can collide with a ``floor`` geom (MuJoCo's contype/conaffinity test)."""
     out = []
     for g in range(int(m.body_geomadr[body]), int(m.body_geomadr[body]) + int(m.body_geomnum[body])):
         if any((m.geom_contype[g] & m.geom_conaffinity[f]) or (m.geom_contype[f] & m.geom_conaffinity[g])
@@ -169,7 +169,8 @@ class UserPlantBackend(MujocoBackend):
         return mujoco.mj_id2name(self.model, _OBJ.mjOBJ_BODY, int(b)) or f"body{b}"
 
     def _geom_name(self, g: int) -> str:
-        return mujoco.mj_id2name(self.model, _OBJ.mjOBJ_GEOM, int(g)) or f"geom{g} (unnamed, on body {self._body_name(self.model.geom_bodyid[g])!r})"
+        name = mujoco.mj_id2name(self.model, _OBJ.mjOBJ_GEOM, int(g))
+        return name or f"geom{g} (unnamed, on body {self._body_name(self.model.geom_bodyid[g])!r})"
 
     def _resolve_base(self) -> None:
         m, pm = self.model, self.plant_map
@@ -501,7 +502,8 @@ class UserPlantBackend(MujocoBackend):
     # ------------------------------------------------------------------ probes of the fit check and calibration
     def probe_bodies(self) -> dict[str, int]:
         """Plant robot bodies by name (ids for :meth:`probe_body_pose`)."""
-        return {self._body_name(b): int(b) for b in self._robot_bodies if mujoco.mj_id2name(self.model, _OBJ.mjOBJ_BODY, int(b))}
+        named = (b for b in self._robot_bodies if mujoco.mj_id2name(self.model, _OBJ.mjOBJ_BODY, int(b)))
+        return {self._body_name(b): int(b) for b in named}
 
     def probe_body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         """World position (3,) and orientation (3, 3) of a plant body at the current configuration."""
@@ -509,7 +511,7 @@ class UserPlantBackend(MujocoBackend):
         return self.data.xpos[body].copy(), self.data.xmat[body].reshape(3, 3).copy()
 
     def probe_contact_offset(self, point: str, p: np.ndarray) -> float | None:
-        """Distance (m) of world point p (3,) to the nearest surface of ``point``'s plant geoms (None: no supported shape)."""
+        """Distance (m) of world point p (3,) to the nearest surface of ``point``'s plant geoms (None: none measurable)."""
         mujoco.mj_kinematics(self.model, self.data)
         dists = [x for x in (_surface_distance(self.model, self.data, g, p) for g in self._point_geoms[point])
                  if x is not None]

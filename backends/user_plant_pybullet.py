@@ -182,7 +182,8 @@ class UserPlantPybulletBackend(PybulletBackend):
         movable = [robot.model.names[j] for j in range(2, robot.model.njoints)]
         unknown = [j for j in pm.joints if j not in movable]
         if unknown:
-            raise self._error(f"joints.{unknown[0]}", f"{unknown[0]!r} is not a joint of the controller model {robot.name!r}")
+            raise self._error(f"joints.{unknown[0]}", f"{unknown[0]!r} is not a joint of the controller model "
+                                                       f"{robot.name!r}")
         missing = [j for j in robot.actuated_joints + robot.spring_joints if j not in pm.joints]
         if missing:
             raise self._error("[joints]", f"actuated and spring joints must be mapped; missing {missing}")

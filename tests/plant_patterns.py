@@ -176,8 +176,9 @@ def write_urdf_plant(robot, folder, tag: str, flipped: tuple[str, ...] = ()) -> 
     lines += [f'"{c.name}" = {{ body = "{link_name(c.body)}" }}' for c in robot.contacts]
     lines += ["", "[loops]"]
     for lc in robot.loops:
-        lines.append(f'"{lc.name}" = {{ body1 = "{link_name(lc.body1)}", point1 = [{", ".join(map(repr, map(float, lc.point1)))}], '
-                     f'body2 = "{link_name(lc.body2)}", point2 = [{", ".join(map(repr, map(float, lc.point2)))}] }}')
+        p1, p2 = (", ".join(repr(float(x)) for x in p) for p in (lc.point1, lc.point2))
+        lines.append(f'"{lc.name}" = {{ body1 = "{link_name(lc.body1)}", point1 = [{p1}], '
+                     f'body2 = "{link_name(lc.body2)}", point2 = [{p2}] }}')
     toml = folder / f"{tag}.toml"
     toml.write_text("\n".join(lines) + "\n")
     return urdf, str(toml)
