@@ -4,127 +4,34 @@
     python examples/path.py --path figure8 --backend pybullet
     python examples/path.py --path waypoints.csv           # x,y per line (m), from the start pose
 
-Per 1 ms control tick: observe -> the follower's command from the measured base pose
-(planners.PurePursuit) -> plan (gait clock, S2S step, turning heading) -> QP -> torques ->
-step the simulator. The path is laid out from the robot's start pose (its first point at
-the base, its first segment along the base heading). summary.json reports the cross-track
-error of the COM track (RMS and max, m), the time to finish and ``finished``.
+Per 1 ms control tick (harness.episode): observe -> the follower's command from the measured
+base pose (harness.commands.PathCommand, planners.PurePursuit) -> plan (gait clock, S2S step,
+turning heading) -> QP -> torques -> step the simulator. The path is laid out from the
+robot's start pose (its first point at the base, its first segment along the base heading).
+summary.json reports the cross-track error of the COM track (RMS and max, m), the time to
+finish and ``finished``.
 """
 
 from __future__ import annotations
 
-import logging
-import os
 import sys
-from collections import deque
 
 import numpy as np
 
-from harness.cli import CONTROLLERS, parser, plant_draw, plant_options, positive_float, refuse
-from harness.results import exit_status, release_folder, run_dir
+from harness.cli import (CONTROLLERS, add_plant_arguments, parser, plant_draw, plant_options, positive_float, refuse,
+                         setup_logging)
+from harness.recorder import TimeSeries
+from harness.results import RunGuard, WallClock, close_all, exit_status, finish, finish_early, release_folder, run_dir
 
 PATHS = ("square", "figure8")
 
 
-def load_waypoints(text: str) -> np.ndarray:
-    """``square``, ``figure8`` or a CSV file of ``x,y`` lines (m; a header line is allowed) ->
-    (n, 2) waypoints; ValueError names what is wrong."""
-    import planners
-
-    if text == "square":
-        return planners.square_path(2.0).points
-    if text == "figure8":
-        return planners.figure_eight_path(1.0).points
-    if not os.path.isfile(text):
-        raise ValueError(f"--path {text!r}: not 'square', 'figure8' or a CSV file of x,y waypoints")
-    rows = []
-    with open(text) as f:
-        for n, line in enumerate(f, 1):
-            line = line.strip()
-            if not line or line.startswith("#"):
-                continue
-            parts = line.split(",")
-            try:
-                x, y = (float(v) for v in parts[:2]) if len(parts) >= 2 else (None, None)
-            except ValueError:
-                if not rows and n == 1:  # a header
-                    continue
-                raise ValueError(f"--path {text}: line {n} {line!r} is not x,y (m)") from None
-            if x is None:
-                raise ValueError(f"--path {text}: line {n} {line!r} is not x,y (m)")
-            rows.append((x, y))
-    pts = np.array(rows, dtype=float).reshape(-1, 2)
-    planners.Path(pts)  # raises on < 2 points, non-finite or repeated waypoints
-    return pts
-
-
-class PathCommand:
-    """The command source of :func:`walk.run`: pure pursuit of a path laid out from the start pose.
-
-    Before ``t0`` (settle and launch) it commands zero; from then on the follower's
-    ``(v_x, 0, omega_z)``; ``done`` once the path is finished and the robot has stood for
-    ``settle_after`` s. The follower sees the base pose averaged over ``smoothing`` s (one
-    walking period, two steps): the pelvis sways +-5 cm sideways and +-3 deg in yaw within
-    each period, and pursuit of the raw pose turns that sway into a yaw-rate command that
-    swings +-0.3 rad/s on a straight.
-    """
-
-    def __init__(self, waypoints: np.ndarray, closed: bool, config, t0: float, time_limit: float,
-                 settle_after: float = 1.0, smoothing: float = 0.52) -> None:
-        self.waypoints, self.closed, self.config = waypoints, closed, config
-        self.t0, self.ends = t0, np.array([t0 + time_limit])
-        self.settle_after = settle_after
-        self.follower = None
-        self.path = None
-        self.t_finished: float | None = None
-        self.done = False
-        self.viewer = None  # set by examples/path.py's --viz: the path is drawn once laid out
-        from robots.spatial import base_yaw
-
-        self._base_yaw = base_yaw
-        self.smoothing = smoothing
-        self._poses: deque = deque()
-        self._yaw = None  # unwrapped yaw
-
-    def _lay_out(self, pose: np.ndarray) -> None:
-        import planners
-
-        pts = self.waypoints - self.waypoints[0]
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        world = pts @ np.array([[c, s], [-s, c]]) + pose[:2]
-        self.path = planners.Path(world, closed=self.closed)
-        self.follower = planners.PurePursuit(self.path, self.config)
-        if self.viewer is not None:
-            self.viewer.set_path(self.path.points[:, :2])
-
-    def __call__(self, t: float, dt: float, state) -> np.ndarray:
-        q = state.q
-        yaw = self._base_yaw(q)
-        self._yaw = yaw if self._yaw is None else self._yaw + float(np.angle(np.exp(1j * (yaw - self._yaw))))
-        pose = np.array([q[0], q[1], self._yaw])
-        if self.path is None:
-            self._lay_out(pose)
-        if t < self.t0:
-            return np.zeros(3)
-        self._poses.append(pose)
-        while len(self._poses) > 1 and len(self._poses) * dt > self.smoothing:
-            self._poses.popleft()
-        cmd = self.follower.command(np.mean(self._poses, axis=0), dt)
-        if self.follower.finished and self.t_finished is None:
-            self.t_finished = t
-        if self.t_finished is not None and t - self.t_finished > self.settle_after:
-            self.done = True
-        return cmd
-
-
-def path_summary(walker, command: PathCommand, series: dict) -> dict:
+def path_summary(command, series: dict) -> dict:
     """Cross-track error of the COM track from the start of the follower to its finish."""
-    import walk
-
     out = {"path_length_m": command.path.length if command.path is not None else None,
            "finished": command.t_finished is not None,
            "time_to_finish_s": None if command.t_finished is None else command.t_finished - command.t0,
-           "cross_track_rms_m": None, "cross_track_max_m": None, **walk.heading_summary(walker)}
+           "cross_track_rms_m": None, "cross_track_max_m": None}
     if command.path is None or "t" not in series:
         return out
     t, com = series["t"], series["com"]
@@ -134,11 +41,10 @@ def path_summary(walker, command: PathCommand, series: dict) -> dict:
         err = command.path.cross_track(com[sel, :2])
         out["cross_track_rms_m"] = float(np.sqrt(np.mean(err**2)))
         out["cross_track_max_m"] = float(err.max())
-    out["waypoints"] = command.path.points.tolist()
     return out
 
 
-def plot(series: dict[str, np.ndarray], path: str, command: PathCommand | None = None) -> None:
+def plot(series: dict[str, np.ndarray], path: str, command=None) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1, 1.3]})
@@ -172,6 +78,7 @@ def plot(series: dict[str, np.ndarray], path: str, command: PathCommand | None =
 
 
 def main(argv: list[str] | None = None) -> dict:
+    # ---- the command line (checked before any heavy import: --help is fast)
     p = parser("path", __doc__.splitlines()[0], default_duration=0.0)
     p.add_argument("--controller", default="adaptive-state", choices=CONTROLLERS,
                    help="stepping controller (default %(default)s)")
@@ -180,45 +87,98 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--speed", type=positive_float, default=0.4, help="forward speed on straights, m/s")
     p.add_argument("--yaw-rate", type=positive_float, default=0.6, help="yaw-rate limit, rad/s")
     p.add_argument("--lookahead", type=positive_float, default=0.35, help="pure-pursuit lookahead, m")
-    from harness.cli import add_plant_arguments
-
     add_plant_arguments(p)
     args = p.parse_args(argv)
     if args.speed > 1.5 or args.yaw_rate > 2.0:
         refuse(f"--speed must be <= 1.5 m/s and --yaw-rate <= 2 rad/s, got {args.speed:g} and {args.yaw_rate:g}")
     try:
-        waypoints = load_waypoints(args.path)
         import planners
-        from wbc.walking import WalkingConfig
+        from harness.commands import PathCommand, load_waypoints
+        from harness.gaits import gait, walking_config
 
+        waypoints = load_waypoints(args.path)
         closed = args.path in PATHS or args.closed
         follower = planners.PurePursuitConfig(lookahead=args.lookahead, v_max=args.speed, omega_max=args.yaw_rate)
-        cfg = WalkingConfig(controller=args.controller)
+        cfg = walking_config(args.robot, controller=args.controller)
     except ValueError as err:
         refuse(str(err))
     draw = plant_draw(args, p)
     user_plant = plant_options(args, p)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    setup_logging()
     length = planners.Path(waypoints, closed=closed).length
     t0 = cfg.settle_time + cfg.launch_time
     time_limit = args.duration - t0 if args.duration else 2.5 * length / args.speed + 10.0
     if time_limit <= 0:
         refuse(f"--duration must exceed the {t0:g} s of settling and launch, got {args.duration:g}")
     command = PathCommand(waypoints, closed, follower, t0, time_limit)
-    args.payload, args.leg_scale, args.slope, args.velocity_bias = 0.0, 1.0, 0.0, 0.0  # what walk.run reads
-    args.impact_time, args.gain, args.gamma, args.drag, args.push = cfg.impact_time, cfg.gain, cfg.gamma, None, None
-    args.safeguards = "on"
     out = run_dir(args)
     head = {"robot": args.robot, "backend": args.backend, "controller": args.controller, "path": args.path,
             "argv": argv or sys.argv[1:]}
-    import walk
-
     try:
-        return walk.run(args, out, head, cfg, command, None, [], draw, user_plant,
-                        plot_fn=lambda series, png: plot(series, png, command), measure=path_summary,
-                        on_viewer=lambda viewer: setattr(command, "viewer", viewer))
+        return follow(args, out, head, cfg, command, draw, user_plant, gait(args.robot).fall_height)
     finally:
         release_folder(out)
+
+
+def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fall_height: float) -> dict:
+    """Load the models, follow the path, write the results (whatever stops the walk)."""
+    import backends
+    import robots
+    from harness.episode import Episode
+    from harness.falls import walking_falls
+    from harness.metrics import heading_summary, mean_step_duration
+    from wbc.walking import WalkingController
+
+    series = TimeSeries()
+    sim = viewer = episode = walker = None
+    clock = WallClock()
+    with RunGuard() as guard:
+        guard.check()  # a signal since the folder was taken
+        plant = robots.load(args.robot, plant=draw)
+        nominal = robots.load(args.robot)  # the controller's model
+        sim = backends.make(args.backend, plant, **user_plant)
+        walker = WalkingController(nominal, cfg)
+        sim.reset(walker.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
+        if args.viz:
+            import viz
+
+            viewer = viz.open_viewer(nominal, args.viz)
+            if viewer is not None:
+                viewer.set_floor(0.0)
+                command.on_layout = lambda path: viewer.set_path(path.points[:, :2])  # drawn once laid out
+        duration = args.duration or float(command.ends[-1])
+        # ---- the closed loop: observe -> follower's command -> plan step -> QP -> torques -> step, every 1 ms
+        episode = Episode(nominal, sim, walker, command, None, series, fall=walking_falls(fall_height), viewer=viewer)
+        ticks = int(round(duration / sim.control_dt))
+        episode.run(duration, guard, progress=f"path {args.controller}/{args.backend}",
+                    note=f"running {args.controller} on {args.robot}/{args.backend}: {ticks} ticks ({duration:g} s) "
+                         f"-> {out}")
+    close_all(sim, viewer)
+    if episode is None or not guard.started:
+        return finish_early(out, head, guard, clock.elapsed())
+    # ---- what the walk measured
+    sim_time, wall = episode.sim_time, episode.wall_s
+    steps = episode.steps
+    report = walker.diagnostics()
+    summary = {
+        **head, "fell": episode.fell, **guard.fields(),
+        "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else 0.0,
+        "ticks": series.rows("t"), "qp_failures": report["qp_failures"],
+        "t_ssp": cfg.t_ssp, "z0": cfg.z0, "impact_time": cfg.impact_time, "gain": cfg.gain,
+        "mean_step_duration_s": mean_step_duration(steps), "gamma": cfg.gamma, "payload_kg": 0.0, "leg_scale": 1.0,
+        "slope_rad": 0.0, "drag": None, "push": None, "velocity_bias": 0.0,
+        "plant": None if draw is None else draw.to_dict(), "plant_file": args.plant, "plant_map": args.plant_map,
+        "plant_mass_kg": plant.total_mass if not user_plant else None,
+        "safeguards": "on", "learning": report["learning"],
+        "steps": report["steps"], "estimator_updates": report["estimator_updates"],
+        "estimator_refusals": report["estimator_refusals"],
+        **path_summary(command, series.arrays()),
+        **heading_summary(steps, episode.last.telemetry.base_heading_cmd if episode.last else 0.0),
+        # (the walking-quality figures of harness.quality go here)
+    }
+    if command.path is not None and series.rows("t"):
+        summary["waypoints"] = command.path.points.tolist()
+    return finish(out, summary, series, lambda s, png: plot(s, png, command))
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ seconds), ``--loop`` (repeat until Ctrl-C), ``--hold SECONDS`` (keep the viewer,
 server it started, alive after the replay so a browser can still connect), ``--rate`` (frames
 per second), ``--viz [ZMQ_URL]`` (default: start a server; or draw into a running one).
 
-Why not ``examples/common.py``'s parser: a replay runs no simulation, so ``--backend``,
+Why not ``harness.cli.parser``: a replay runs no simulation, so ``--backend``,
 ``--seed`` and ``--out`` mean nothing here, and ``--viz`` is not optional; ``--robot``,
 ``--duration`` and ``--viz`` keep their meaning and spelling. Without meshcat the replay
 prints the viewer's one line and ends (status 0): there is nothing else to do.
@@ -25,11 +25,7 @@ import sys
 import time
 import zipfile
 
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:0] = [os.path.dirname(_HERE), _HERE]  # the repo (robots, viz) and examples/ (common)
-
-import robots  # noqa: E402  (light: the models load on robots.load)
-
+import robots  # (light: the models load on robots.load)
 from harness.cli import ArgumentParser, nonnegative_float, positive_float
 
 

@@ -24,61 +24,19 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # the runs are the parallelism
     os.environ.setdefault(_var, "1")
 
-import json  # noqa: E402
-import logging  # noqa: E402
-import math  # noqa: E402
 import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from harness.cli import CONTROLLERS, nonnegative_float, nonnegative_int, parser, positive_float, positive_int
-from harness.recorder import TimeSeries
-from harness.results import RunGuard, WallClock, exit_status, finish, run_dir, write_json
-from runner import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
-
+from harness.batch import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
+from harness.cli import (CONTROLLERS, nonnegative_float, nonnegative_int, parser, positive_float,  # noqa: E402
+                         positive_int, setup_logging)
+from harness.recorder import TimeSeries  # noqa: E402
+from harness.results import RunGuard, WallClock, exit_status, finish, read_summary, run_dir, write_json  # noqa: E402
+from harness.sweeps import ERROR_TARGET, SCENARIOS, report, scenario_args, worst_plateau_error  # noqa: E402
 from robots.randomize import FACTORS  # noqa: E402  (numpy only)
-ERROR_TARGET = 0.05  # m/s
 
-
-def scenario_args(name: str, plateau: float) -> list[str]:
-    """walk.py arguments of a scenario (plateaus of ``plateau`` seconds)."""
-    p = f"{plateau:g}"
-    forward = f"0:0:{p},0.5:0:{p},1.0:0:{p}"
-    if name == "e1":  # the paper's E1 profile: 0 -> 0.5 -> 1.0 m/s forward, then 0.3 m/s sideways
-        return ["--profile", f"{forward},0:0.3:{p}"]
-    if name == "e2":  # unknown 10 kg box on the pelvis
-        return ["--payload", "10", "--profile", forward]
-    if name == "e5":  # 25 N forward drag ramped in over 5 s, stepping in place
-        return ["--drag", "25:0", "--profile", f"0:0:{3 * plateau:g}"]
-    if name == "push":  # 0.2 s pelvis pushes of 40 N forward, sideways and backward while walking at 0.5 m/s
-        t0 = 1.5 + plateau / 2
-        return ["--profile", f"0.5:0:{3 * plateau:g}",
-                "--push", f"40:0:{t0:g}:0.2,0:40:{t0 + plateau:g}:0.2,-40:0:{t0 + 2 * plateau:g}:0.2"]
-    raise ValueError(f"unknown scenario {name!r}; choose from {list(SCENARIOS)}")
-
-
-SCENARIOS = {"e1": "E1 velocity profile", "e2": "E2 10 kg payload", "e5": "E5 25 N forward drag in place",
-             "push": "40 N, 0.2 s pushes while walking at 0.5 m/s"}
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion k / n ((0, 1) for n = 0)."""
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
-
-
-def worst_plateau_error(record: dict) -> float | None:
-    """Largest |error component| (m/s) over the measured plateaus of a run (None: none measured)."""
-    errs = [abs(e) for pl in record.get("plateaus") or [] if pl.get("error") for e in pl["error"] if e is not None]
-    return max(errs) if errs else None
-
-
+WALK = os.path.join(os.path.dirname(os.path.abspath(__file__)), "walk.py")
 def make_specs(args, out: str) -> list[RunSpec]:
     """The run list: plants x controllers x scenarios (x factors with --each-factor)."""
     seeds = list(args.plant_seeds) if args.plant_seeds else list(range(args.first_plant, args.first_plant + args.plants))
@@ -104,48 +62,8 @@ def make_specs(args, out: str) -> list[RunSpec]:
             for controller in args.controllers:
                 argv = (*common, "--controller", controller, *scenario_args(scenario, args.plateau), *plant_args)
                 specs.append(RunSpec("walk", argv, os.path.join(out, "runs", f"{scenario}-{controller}-{tag}"),
-                                     {"controller": controller, "scenario": scenario, **labels}))
+                                     {"controller": controller, "scenario": scenario, **labels}, script=WALK))
     return specs
-
-
-def report(records: list[dict], worst: int = 5) -> list[dict]:
-    """Groups per (controller, scenario, factor) with fall rates and error statistics."""
-    keys = sorted({(r["labels"]["controller"], r["labels"]["scenario"], r["labels"]["factor"]) for r in records},
-                  key=lambda k: (k[1], k[2], CONTROLLERS.index(k[0]) if k[0] in CONTROLLERS else 9, k[0]))
-    by_plant = {(r["labels"]["controller"], r["labels"]["scenario"], r["labels"]["plant"]): r for r in records}
-    groups = []
-    for controller, scenario, factor in keys:
-        rs = sorted([r for r in records if (r["labels"]["controller"], r["labels"]["scenario"], r["labels"]["factor"])
-                     == (controller, scenario, factor)], key=lambda r: r["labels"]["plant"])
-        valid = [r for r in rs if r.get("status") in ("completed", "fell")]
-        fell = [r for r in valid if r.get("fell")]
-        errs = [(worst_plateau_error(r), r) for r in valid if not r.get("fell")]
-        measured = [e for e, _ in errs if e is not None]
-        lo, hi = wilson(len(fell), len(valid))
-        worse = []  # plants where this controller fell and H-LIP did not
-        if controller != "hlip":
-            for r in fell:
-                h = by_plant.get(("hlip", scenario, r["labels"]["plant"]))
-                if h is not None and h.get("status") in ("completed", "fell") and not h.get("fell"):
-                    worse.append(r["labels"]["plant"])
-        ranked = sorted(valid, key=lambda r: (not r.get("fell"), -(r.get("sim_time_s") or 0) if r.get("fell") else
-                                              -(worst_plateau_error(r) or 0.0)))
-        groups.append({
-            "controller": controller, "scenario": scenario, "factor": factor, "runs": len(valid), "falls": len(fell),
-            "errors": len(rs) - len(valid), "fall_rate": len(fell) / len(valid) if valid else None,
-            "fall_rate_ci95": [lo, hi],
-            "plateau_error_median": float(np.median(measured)) if measured else None,
-            "plateau_error_p95": float(np.percentile(measured, 95)) if measured else None,
-            "within_target_fraction": float(np.mean([e <= ERROR_TARGET for e in measured])) if measured else None,
-            "error_target_m_per_s": ERROR_TARGET,
-            "fell_where_hlip_did_not": worse,
-            "qp_failures": int(sum(r.get("qp_failures") or 0 for r in valid)),
-            "worst": [{"plant": r["labels"]["plant"], "fell": bool(r.get("fell")), "sim_time_s": r.get("sim_time_s"),
-                       "worst_plateau_error": worst_plateau_error(r), "replay": r["command"]} for r in ranked[:worst]],
-            "failed_runs": [{"plant": r["labels"]["plant"], "status": r.get("status"), "message": r.get("message"),
-                             "replay": r["command"]} for r in rs if r not in valid],
-        })
-    return groups
 
 
 def plot(series: dict[str, np.ndarray], path: str) -> None:
@@ -224,7 +142,7 @@ def main(argv: list[str] | None = None) -> dict:
             import ray  # noqa: F401
         except ImportError:
             p.error("--ray needs Ray: pip install 'stepwise[ray]' (or pip install ray)")
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    setup_logging()
     # an existing sweep folder is resumed (its finished runs are kept): that is what --out is for here
     out = run_dir(args, resume=lambda d: os.path.isfile(os.path.join(d, "report.json")) or
                   os.path.isdir(os.path.join(d, "runs")))
@@ -253,14 +171,9 @@ def main(argv: list[str] | None = None) -> dict:
     if status != "completed":  # runs that wrote their folders while the pool stopped
         seen = {r["out"] for r in records}
         for spec in specs:
-            path = os.path.join(spec.out, "summary.json")
-            if spec.out not in seen and os.path.isfile(path):
-                try:
-                    with open(path) as fh:
-                        records.append({**json.load(fh), "labels": dict(spec.labels), "out": spec.out,
-                                        "command": spec.command()})
-                except (OSError, ValueError):
-                    pass
+            done = read_summary(spec.out) if spec.out not in seen else None
+            if done is not None:
+                records.append({**done, "labels": dict(spec.labels), "out": spec.out, "command": spec.command()})
     wall = clock.elapsed()
     groups = report(records)
     series = TimeSeries()

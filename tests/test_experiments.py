@@ -1,41 +1,37 @@
 """The experiment runner (E2-E7): run lists, bad input, and one short real run."""
 
 import json
-import os
-import sys
 
 import numpy as np
 import pytest
+from example_runs import run_example, run_script
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-import experiment  # noqa: E402
-
-import robots  # noqa: E402
-from wbc.walking import WalkingConfig, WalkingController  # noqa: E402
+import robots
+from harness.experiments import experiment_runs
+from wbc.walking import WalkingConfig, WalkingController
 
 ALL = ("hlip", "adaptive-state", "adaptive-output")
 
 
 def test_run_lists():
-    e2 = experiment.experiment_runs("e2", ALL, [], [])
+    e2 = experiment_runs("e2", ALL, [], [])
     assert [r.controller for r in e2] == list(ALL) and all("--payload" in r.args for r in e2)
-    e5 = experiment.experiment_runs("e5", ("hlip",), [50.0, 100.0], [])
+    e5 = experiment_runs("e5", ("hlip",), [50.0, 100.0], [])
     assert [r.label for r in e5] == ["hlip-Fx50", "hlip-Fy50", "hlip-Fx100"]  # lateral only up to 50 N
     assert e5[1].args[:2] == ["--drag", "0:50.0"]
-    e6 = experiment.experiment_runs("e6", ALL, [], [])
+    e6 = experiment_runs("e6", ALL, [], [])
     assert sorted({r.args[1] for r in e6}) == ["-0.1", "0.1"]
-    e7 = experiment.experiment_runs("e7", ALL, [], [0.1, 1.0])
+    e7 = experiment_runs("e7", ALL, [], [0.1, 1.0])
     assert len(e7) == 4 and all(r.controller != "hlip" for r in e7)
     with pytest.raises(ValueError, match="unknown experiment 'e9'"):
-        experiment.experiment_runs("e9", ALL, [], [])
+        experiment_runs("e9", ALL, [], [])
     for bad in (["e9"], ["e2", "--jobs", "0"], ["e5", "--forces", "-10"], ["e7", "--gammas", "0"]):
-        with pytest.raises(SystemExit):
-            experiment.main(bad)
+        assert run_script("experiment", *bad).returncode == 2, bad
 
 
 def test_short_experiment_writes_its_outputs(tmp_path):
     out = tmp_path / "e4"
-    summary = experiment.main(["e4", "--controllers", "hlip", "--duration", "3", "--out", str(out)])
+    run_example("experiment", out, "e4", "--controllers", "hlip", "--duration", "3")
     for name in ("summary.json", "timeseries.npz", "plot.png", "hlip/summary.json"):
         assert (out / name).is_file()
     saved = json.loads((out / "summary.json").read_text())

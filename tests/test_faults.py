@@ -1,8 +1,8 @@
 """Faults around the control stack: every run ends with a complete result folder, nothing is
 overwritten silently, the model cache repairs itself, bad input is one line and exit status 2.
 
-The scripts run for real (subprocesses, or ``main()`` in this process with a fault injected
-into the controller or the engine), with short runs.
+The scripts run for real as child processes (with a fault injected into the controller, the
+engine or the model loading by a few lines run before the script), with short runs.
 """
 
 from __future__ import annotations
@@ -20,16 +20,13 @@ from argparse import Namespace
 import numpy as np
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-EXAMPLES = os.path.join(REPO, "examples")
-sys.path.insert(0, EXAMPLES)
-from harness import cli, recorder, results  # noqa: E402
+from example_runs import EXAMPLES, REPO, script_path
 
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([REPO, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+from harness import cli, recorder, results
 
 
 def script(name: str, *args: str, cwd: str, env: dict | None = None, **popen) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, os.path.join(EXAMPLES, f"{name}.py"), *args], cwd=cwd, env=env or ENV,
+    return subprocess.Popen([sys.executable, script_path(name), *args], cwd=cwd, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
 
 
@@ -103,60 +100,56 @@ def test_signal_while_the_models_load_still_writes_the_folder(tmp_path):
     assert summary["ticks"] == len(series.get("t", []))
 
 
-class Injected(RuntimeError):
-    pass
+#: run an example script after making ``module.cls.name`` raise on its call number ``calls + 1``
+INJECT = """
+import importlib, runpy, sys
+module, cls, name, calls, path, *args = sys.argv[1:]
+target = getattr(importlib.import_module(module), cls) if cls != "-" else importlib.import_module(module)
+original = getattr(target, name)
+count = [0]
+
+def wrapper(*a, **k):
+    count[0] += 1
+    if count[0] > int(calls):
+        raise RuntimeError(f"injected fault in {cls if cls != '-' else module}.{name}")
+    return original(*a, **k)
+
+setattr(target, name, wrapper)
+sys.argv = [path, *args]
+runpy.run_path(path, run_name="__main__")
+"""
 
 
-def fail_after(cls, name: str, calls: int, monkeypatch) -> None:
-    """Make ``cls.name`` raise :class:`Injected` on its call number ``calls + 1``."""
-    original = getattr(cls, name)
-    count = [0]
-
-    def wrapper(self, *a, **k):
-        count[0] += 1
-        if count[0] > calls:
-            raise Injected(f"injected fault in {cls.__name__}.{name}")
-        return original(self, *a, **k)
-
-    monkeypatch.setattr(cls, name, wrapper)
+def run_with_fault(target: str, calls: int, name: str, *args: str) -> subprocess.CompletedProcess:
+    """``examples/<name>.py args`` with ``target`` (``module:Class.method`` or ``module:function``)
+    failing after ``calls`` calls."""
+    module, _, attr = target.partition(":")
+    cls, _, meth = attr.rpartition(".")
+    return subprocess.run([sys.executable, "-c", INJECT, module, cls or "-", meth, str(calls), script_path(name), *args],
+                          capture_output=True, text=True, timeout=600)
 
 
-def test_exception_in_the_controller_leaves_error_results(tmp_path, monkeypatch):
-    import walk
-    from wbc.walking import WalkingController
-
-    fail_after(WalkingController, "update", 300, monkeypatch)
+def test_exception_in_the_controller_leaves_error_results(tmp_path):
     out = str(tmp_path / "walk")
-    returned = walk.main(["--duration", "5", "--out", out])
+    proc = run_with_fault("wbc.walking:WalkingController.update", 300, "walk", "--duration", "5", "--out", out)
     summary, series = load_results(out)
-    assert summary["status"] == returned["status"] == "error"
-    assert "Injected: injected fault in WalkingController.update" in summary["message"]
+    assert proc.returncode == 1 == results.exit_status(summary), proc.stderr[-2000:]
+    assert summary["status"] == "error"
+    assert "injected fault in WalkingController.update" in summary["message"]
     assert summary["ticks"] == 300 and len(series["t"]) == 300 and len(series["predicted_state"]) == 300
-    assert results.exit_status(summary) == 1
 
 
-def test_exception_in_the_engine_leaves_error_results(tmp_path, monkeypatch):
-    import stand
-    from backends.mujoco_backend import MujocoBackend
-
-    fail_after(MujocoBackend, "step", 200, monkeypatch)
+def test_exception_in_the_engine_leaves_error_results(tmp_path):
     out = str(tmp_path / "stand")
-    stand.main(["--duration", "5", "--out", out])
+    run_with_fault("backends.mujoco_backend:MujocoBackend.step", 200, "stand", "--duration", "5", "--out", out)
     summary, series = load_results(out)
     assert summary["status"] == "error" and "MujocoBackend.step" in summary["message"]
     assert summary["ticks"] == 200 == len(series["t"])  # the tick that failed is not recorded
 
 
-def test_exception_while_loading_leaves_error_results(tmp_path, monkeypatch):
-    import robots
-    import stand
-
-    def broken(*a, **k):
-        raise Injected("injected fault in robots.load")
-
-    monkeypatch.setattr(robots, "load", broken)
+def test_exception_while_loading_leaves_error_results(tmp_path):
     out = str(tmp_path / "stand")
-    stand.main(["--duration", "1", "--out", out])
+    run_with_fault("robots:load", 0, "stand", "--duration", "1", "--out", out)
     summary, series = load_results(out)
     assert summary["status"] == "error" and "robots.load" in summary["message"]
     assert summary["ticks"] == 0 and series == {} and "plot_error" in summary
@@ -183,20 +176,20 @@ def test_experiment_interrupted_keeps_finished_runs_and_writes_its_comparison(tm
 # ---------------------------------------------------------------- run folders
 
 
-def _take_default_folder(cwd: str, barrier, results) -> None:
+def _take_default_folder(cwd: str, barrier, queue) -> None:
     os.chdir(cwd)
     barrier.wait(timeout=120)  # all processes take their folder at the same moment
-    results.put(results.run_dir(Namespace(out=None, example="walk", overwrite=False)))
+    queue.put(results.run_dir(Namespace(out=None, example="walk", overwrite=False)))
 
 
 def test_default_folders_are_distinct_for_runs_started_together(tmp_path):
     ctx = multiprocessing.get_context("fork")
     n = 8
-    barrier, results = ctx.Barrier(n), ctx.Queue()
-    procs = [ctx.Process(target=_take_default_folder, args=(str(tmp_path), barrier, results)) for _ in range(n)]
+    barrier, queue = ctx.Barrier(n), ctx.Queue()
+    procs = [ctx.Process(target=_take_default_folder, args=(str(tmp_path), barrier, queue)) for _ in range(n)]
     for p in procs:
         p.start()
-    folders = [results.get(timeout=120) for _ in range(n)]
+    folders = [queue.get(timeout=120) for _ in range(n)]
     for p in procs:
         p.join(timeout=60)
         assert p.exitcode == 0
@@ -313,7 +306,7 @@ robots.load("cassie", payload_mass=3.0)
 
 
 def test_concurrent_first_loads_generate_the_entry_once(tmp_path):
-    env = {**ENV, "STEPWISE_CACHE": str(tmp_path / "cache")}
+    env = {**os.environ, "STEPWISE_CACHE": str(tmp_path / "cache")}
     procs = [subprocess.Popen([sys.executable, "-c", LOAD], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for _ in range(3)]
     logs = []
@@ -404,8 +397,8 @@ print("LOADED", [m for m in ("pinocchio", "scipy", "mujoco", "pybullet", "matplo
 def test_help_imports_no_heavy_module():
     """--help answers before the heavy modules load (importing them made it take 3-8 s)."""
     for name in ("walk", "stand", "experiment", "sweep", "replay"):
-        res = subprocess.run([sys.executable, "-c", HELP, os.path.join(EXAMPLES, f"{name}.py")], capture_output=True,
-                             text=True, env=ENV, timeout=120, cwd=EXAMPLES)
+        res = subprocess.run([sys.executable, "-c", HELP, script_path(name)], capture_output=True,
+                             text=True, timeout=120, cwd=EXAMPLES)
         assert res.returncode == 0, res.stderr
         assert "usage:" in res.stdout and "LOADED []" in res.stdout, (name, res.stdout[-300:])
 
@@ -444,8 +437,8 @@ def test_public_configs_refuse_bad_values():
 
 
 def test_g1_stands_in_pybullet(tmp_path):
-    import stand
+    from example_runs import run_example
 
-    summary = stand.main(["--robot", "g1", "--backend", "pybullet", "--duration", "0.3", "--out", str(tmp_path / "g1")])
+    summary = run_example("stand", tmp_path / "g1", "--robot", "g1", "--backend", "pybullet", "--duration", "0.3")
     assert summary["status"] == "completed" and summary["ticks"] == 300 and summary["qp_failures"] == 0
     assert summary["max_tilt_deg"] < 1.0

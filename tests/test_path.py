@@ -1,40 +1,33 @@
 """examples/path.py: pure pursuit of a path by the walking controller (real QP and MuJoCo)."""
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from example_runs import run_example, run_script
 
-HERE = os.path.dirname(__file__)
-sys.path.insert(0, os.path.join(HERE, "..", "examples"))
-import path as path_example  # noqa: E402
-
-SCRIPT = os.path.join(HERE, "..", "examples", "path.py")
+from harness.commands import load_waypoints
 
 
 def test_waypoint_files(tmp_path):
     good = tmp_path / "good.csv"
     good.write_text("x,y\n0,0\n1,0\n# a comment\n1,0.5\n")
-    assert path_example.load_waypoints(str(good)) == pytest.approx(np.array([[0, 0], [1, 0], [1, 0.5]]))
-    assert len(path_example.load_waypoints("square")) == 5  # closed: back to the start
+    assert load_waypoints(str(good)) == pytest.approx(np.array([[0, 0], [1, 0], [1, 0.5]]))
+    assert len(load_waypoints("square")) == 5  # closed: back to the start
     for text, match in (("0,0\n1,zero\n", "line 2"), ("0,0\n", "n >= 2"), ("0,0\n0,0\n", "coincide"),
                         ("0,0\nnan,1\n", "finite")):
         bad = tmp_path / "bad.csv"
         bad.write_text(text)
         with pytest.raises(ValueError, match=match):
-            path_example.load_waypoints(str(bad))
+            load_waypoints(str(bad))
     with pytest.raises(ValueError, match="not 'square', 'figure8' or a CSV file"):
-        path_example.load_waypoints(str(tmp_path / "missing.csv"))
+        load_waypoints(str(tmp_path / "missing.csv"))
 
 
 @pytest.mark.parametrize("args", [["--path", "nowhere.csv"], ["--speed", "9"], ["--speed", "nan"],
                                   ["--path", "square", "--duration", "1"]])
 def test_bad_options_are_one_line(tmp_path, args):
-    res = subprocess.run([sys.executable, SCRIPT, *args, "--out", str(tmp_path / "run")],
-                         capture_output=True, text=True, timeout=120)
+    res = run_script("path", *args, "--out", str(tmp_path / "run"), timeout=120)
     assert res.returncode == 2, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(lines) <= 3 and "Traceback" not in res.stderr and "error" in res.stderr
@@ -47,9 +40,7 @@ def test_short_path_with_a_corner(tmp_path):
     wp = tmp_path / "corner.csv"
     wp.write_text("0,0\n1,0\n1,0.5\n")
     out = tmp_path / "run"
-    summary = path_example.main(["--path", str(wp), "--out", str(out)])
-    for name in ("summary.json", "timeseries.npz", "plot.png"):
-        assert (out / name).is_file()
+    summary = run_example("path", out, "--path", str(wp))
     assert json.loads((out / "summary.json").read_text())["cross_track_max_m"] == summary["cross_track_max_m"]
     assert not summary["fell"] and summary["finished"]
     assert summary["cross_track_max_m"] < 0.15

@@ -1,22 +1,17 @@
 """Bring your own robot: RobotSpec / TOML specs, robots.from_urdf, and G1, Go2 (and Bolt's refusal) standing.
 
-The standing runs go through ``examples/stand.py`` with the real engines and the real QP.
+The standing runs go through ``examples/stand.py`` (a child process) with the real engines and the real QP.
 """
 
 import copy
-import json
-import os
-import sys
 
 import numpy as np
 import pytest
+from example_runs import run_example, run_script
 
 import robots
 from robots import bolt, g1, go2
 from robots.custom import description_from_urdf
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-import stand  # noqa: E402
 
 
 def go2_toml(tmp_path, **edits) -> str:
@@ -104,11 +99,7 @@ def _with(tmp_path, old: str, new: str) -> str:
 
 # ---------------------------------------------------------------------- standing
 def run_stand(tmp_path, *args):
-    out = tmp_path / "run"
-    summary = stand.main([*args, "--out", str(out)])
-    with open(out / "summary.json") as fh:
-        assert json.load(fh)["fell"] == summary["fell"]
-    return summary
+    return run_example("stand", tmp_path / "run", *args)
 
 
 def check_quiet(summary, duration):
@@ -121,20 +112,18 @@ def test_spec_file_robot_stands_mujoco(tmp_path):
     check_quiet(run_stand(tmp_path, "--robot", go2_toml(tmp_path), "--duration", "1"), 1.0)
 
 
-def test_bolt_stand_refused_with_one_line(capsys):
-    with pytest.raises(SystemExit) as exc:
-        stand.main(["--robot", "bolt"])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
+def test_bolt_stand_refused_with_one_line():
+    res = run_script("stand", "--robot", "bolt")
+    assert res.returncode == 2
+    err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "no support area" in err[0] and "walk.py --robot bolt" in err[0]
 
 
-def test_bad_spec_file_refused_with_one_line(tmp_path, capsys):
+def test_bad_spec_file_refused_with_one_line(tmp_path):
     path = _with(tmp_path, 'body = "FR_foot"', 'body = "FR_fot"')
-    with pytest.raises(SystemExit) as exc:
-        stand.main(["--robot", path])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    res = run_script("stand", "--robot", path)
+    assert res.returncode == 2
+    err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "feet[1].body: no link 'FR_fot'" in err[0]
 
 

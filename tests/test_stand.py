@@ -1,27 +1,17 @@
 """The TSC-QP makes Cassie (line feet, springs, closed loops) and G1 (flat feet) stand.
 
-These run the real engines and the real QP through ``examples/stand.py``.
+These run the real engines and the real QP through ``examples/stand.py`` (a child process).
 """
-
-import json
-import os
-import sys
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-import stand  # noqa: E402
+from example_runs import load_series, run_example, run_script
 
 
 def run(tmp_path, *args):
     out = tmp_path / "run"
-    summary = stand.main([*args, "--out", str(out)])
-    for name in ("summary.json", "timeseries.npz", "plot.png"):
-        assert (out / name).is_file()
-    with open(out / "summary.json") as fh:
-        assert json.load(fh)["fell"] == summary["fell"]
-    return summary, np.load(out / "timeseries.npz")
+    summary = run_example("stand", out, *args)
+    return summary, load_series(out)
 
 
 def check_quiet_stance(summary):
@@ -82,7 +72,6 @@ def test_g1_stands_10s_mujoco_same_qp(tmp_path):
 
 
 def test_bad_arguments():
-    with pytest.raises(SystemExit):
-        stand.main(["--backend", "bullet"])
-    with pytest.raises(SystemExit):
-        stand.main(["--duration", "-1"])
+    for bad in (["--backend", "bullet"], ["--duration", "-1"]):
+        res = run_script("stand", *bad)
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr

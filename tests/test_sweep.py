@@ -2,13 +2,21 @@
 
 import json
 import os
-import sys
 
 import pytest
+from example_runs import run_script
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-import runner  # noqa: E402
-import sweep  # noqa: E402
+from harness import sweeps
+from harness.results import finished_summary
+
+
+def sweep_main(args: list[str]) -> dict:
+    """``examples/sweep.py args`` as a child process; its summary.json."""
+    res = run_script("sweep", *args)
+    out = args[args.index("--out") + 1]
+    assert res.returncode == 0, res.stderr[-3000:]
+    with open(os.path.join(out, "summary.json")) as fh:
+        return json.load(fh)
 
 SHORT = ["--plants", "3", "--controllers", "hlip", "adaptive-state", "--duration", "2.2", "--no-progress"]
 
@@ -24,7 +32,7 @@ def read_report(out):
 
 def test_short_sweep_on_the_local_pool_resumes_and_reports(tmp_path):
     out = str(tmp_path / "pool")
-    summary = sweep.main([*SHORT, "--jobs", "2", "--out", out])
+    summary = sweep_main([*SHORT, "--jobs", "2", "--out", out])
     rep = read_report(out)
     assert rep["runs_done"] == rep["runs_planned"] == 6
     groups = {(g["controller"], g["scenario"]): g for g in rep["groups"]}
@@ -46,7 +54,7 @@ def test_short_sweep_on_the_local_pool_resumes_and_reports(tmp_path):
     assert summary["runs"] == 6
     # resumable: a second call finds every run finished and reproduces the report
     mtime = os.path.getmtime(os.path.join(out, "runs", runs[0], "summary.json"))
-    sweep.main([*SHORT, "--jobs", "2", "--out", out])
+    sweep_main([*SHORT, "--jobs", "2", "--out", out])
     assert os.path.getmtime(os.path.join(out, "runs", runs[0], "summary.json")) == mtime
     assert read_report(out)["groups"] == rep["groups"]
     # a run interrupted earlier (status interrupted) is run again
@@ -56,34 +64,33 @@ def test_short_sweep_on_the_local_pool_resumes_and_reports(tmp_path):
     s["status"] = "interrupted"
     with open(path, "w") as fh:
         json.dump(s, fh)
-    assert runner.finished_summary(os.path.dirname(path)) is None
+    assert finished_summary(os.path.dirname(path)) is None
 
 
 @pytest.mark.slow
 def test_pool_and_ray_give_the_same_groups(tmp_path):
     pytest.importorskip("ray")
     pool, ray = str(tmp_path / "pool"), str(tmp_path / "ray")
-    sweep.main([*SHORT, "--jobs", "2", "--out", pool])
-    sweep.main([*SHORT, "--jobs", "2", "--ray", "--out", ray])
+    sweep_main([*SHORT, "--jobs", "2", "--out", pool])
+    sweep_main([*SHORT, "--jobs", "2", "--ray", "--out", ray])
     a, b = read_report(pool), read_report(ray)
     assert a["executor"] == "local-pool:2" and b["executor"] == "ray-local:2"
     assert a["groups"] == b["groups"]
 
 
-def test_bad_sweep_arguments_are_refused(tmp_path, capsys):
+def test_bad_sweep_arguments_are_refused(tmp_path):
     for bad, msg in ((["--plants", "0"], "--plants"), (["--factors", "mass,wind"], "unknown factor"),
                      (["--jobs", "0"], "--jobs"), (["--controllers", "pid"], "invalid choice")):
-        with pytest.raises(SystemExit):
-            sweep.main([*bad, "--out", str(tmp_path / "x")])
-        assert msg in capsys.readouterr().err
+        res = run_script("sweep", *bad, "--out", str(tmp_path / "x"))
+        assert res.returncode == 2 and msg in res.stderr, (bad, res.stderr)
 
 
 def test_report_statistics():
-    assert sweep.wilson(0, 10)[0] == 0.0 and 0.25 < sweep.wilson(0, 10)[1] < 0.35
-    lo, hi = sweep.wilson(5, 10)
+    assert sweeps.wilson(0, 10)[0] == 0.0 and 0.25 < sweeps.wilson(0, 10)[1] < 0.35
+    lo, hi = sweeps.wilson(5, 10)
     assert lo < 0.5 < hi
     rec = {"plateaus": [{"error": [0.01, -0.07]}, {"error": None}, {"error": [0.02, 0.0]}]}
-    assert sweep.worst_plateau_error(rec) == pytest.approx(0.07)
+    assert sweeps.worst_plateau_error(rec) == pytest.approx(0.07)
 
 
 def test_report_pairs_adaptive_falls_with_hlip_on_the_same_plant():
@@ -95,7 +102,7 @@ def test_report_pairs_adaptive_falls_with_hlip_on_the_same_plant():
     records = [rec("hlip", "p0", False, 0.3), rec("hlip", "p1", True, 0.0),
                rec("adaptive-state", "p0", True, 0.0), rec("adaptive-state", "p1", True, 0.0),
                rec("adaptive-output", "p0", False, 0.02), rec("adaptive-output", "p1", False, 0.04)]
-    groups = {g["controller"]: g for g in sweep.report(records)}
+    groups = {g["controller"]: g for g in sweeps.report(records)}
     assert groups["adaptive-state"]["fell_where_hlip_did_not"] == ["p0"]
     assert groups["adaptive-state"]["falls"] == 2 and groups["adaptive-state"]["plateau_error_median"] is None
     assert groups["adaptive-output"]["within_target_fraction"] == 1.0

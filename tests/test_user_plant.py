@@ -393,16 +393,12 @@ def test_wbc_stands_on_the_user_plant(cassie, sim):
 def test_walk_example_runs_on_the_user_plant(files, tmp_path):
     """`examples/walk.py --plant FILE --plant-map MAP`: the controller walks the user's plant."""
     import json
-    import os
-    import sys
 
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-    import walk
+    from example_runs import run_example  # (examples/walk.py as a child process)
 
     xml, toml = files
     out = tmp_path / "walk"
-    summary = walk.main(["--plant", xml, "--plant-map", toml, "--profile", "0.3:0:3", "--duration", "3.5",
-                         "--out", str(out)])
+    summary = run_example("walk", out, "--plant", xml, "--plant-map", toml, "--profile", "0.3:0:3", "--duration", "3.5")
     assert summary["plant_file"] == xml and summary["status"] in ("completed", "fell")
     assert not summary["fell"] and summary["steps"] >= 5
     with open(out / "summary.json") as fh:

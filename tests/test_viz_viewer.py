@@ -19,7 +19,6 @@ from viz import shapes  # noqa: E402
 from viz.channel import Channel, pack_set_transform, transform_prefix  # noqa: E402
 from viz.viewer import ROOT, Viewer  # noqa: E402
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 class RecordingChannel:
@@ -296,8 +295,8 @@ def test_open_viewer_when_the_server_cannot_start(cassie, capsys, monkeypatch):
 
 
 def test_server_stops_when_its_parent_is_killed():
-    code = ("import sys; sys.path.insert(0, %r); from viz.server import start_server; s = start_server(); "
-            "print(s.proc.pid, flush=True); import time; time.sleep(60)") % REPO
+    code = ("from viz.server import start_server; s = start_server(); "
+            "print(s.proc.pid, flush=True); import time; time.sleep(60)")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
         server_pid = int(parent.stdout.readline())

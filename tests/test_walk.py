@@ -1,24 +1,16 @@
 """Cassie walks at a commanded velocity: S2S stepping on the TSC-QP, real engines."""
 
-import os
-import sys
-
 import numpy as np
 import pytest
+from example_runs import run_example, run_script
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-import walk  # noqa: E402
-
-import robots  # noqa: E402
-from wbc.walking import WalkingConfig, WalkingController  # noqa: E402
+import robots
+from harness.commands import VelocityProfile, parse_profile
+from wbc.walking import WalkingConfig, WalkingController
 
 
 def run(tmp_path, *args):
-    out = tmp_path / "run"
-    summary = walk.main([*args, "--out", str(out)])
-    for name in ("summary.json", "timeseries.npz", "plot.png"):
-        assert (out / name).is_file()
-    return summary
+    return run_example("walk", tmp_path / "run", *args)
 
 
 def plateau_error(summary, k=-1):
@@ -55,16 +47,16 @@ def test_lateral_gait(tmp_path, backend):
 
 
 def test_profile_and_bad_arguments():
-    assert walk.parse_profile("0:0:1,0.5:0.1:2") == [(0.0, 0.0, 0.0, 1.0), (0.5, 0.1, 0.0, 2.0)]
+    assert parse_profile("0:0:1,0.5:0.1:2") == [(0.0, 0.0, 0.0, 1.0), (0.5, 0.1, 0.0, 2.0)]
     # four fields: vx:vy:wz:seconds, mixed with three-field entries
-    assert walk.parse_profile("0:0:0.5:10,0.5:0:2") == [(0.0, 0.0, 0.5, 10.0), (0.5, 0.0, 0.0, 2.0)]
+    assert parse_profile("0:0:0.5:10,0.5:0:2") == [(0.0, 0.0, 0.5, 10.0), (0.5, 0.0, 0.0, 2.0)]
     for bad, match in (("0.5:0", "bad profile entry '0.5:0'"), ("0:0:0:0:1", "expected vx:vy:seconds or"),
                        ("0:0:nan:1", "finite"), ("0:0:0.5:0", "duration must be > 0"),
                        ("0:0:9:1", r"\|wz\| must be <= 2"), ("0:0:a:1", "expected vx:vy:seconds or")):
         with pytest.raises(ValueError, match=match):
-            walk.parse_profile(bad)
-    with pytest.raises(SystemExit):
-        walk.main(["--controller", "mpc"])
+            parse_profile(bad)
+    res = run_script("walk", "--controller", "mpc")
+    assert res.returncode == 2 and "--controller" in res.stderr
     with pytest.raises(ValueError, match="t_ssp"):
         WalkingConfig(t_ssp=-0.3)
     with pytest.raises(ValueError, match="impact_time must be 'nominal' or 'measured', got 'soon'"):
@@ -88,11 +80,11 @@ def _one_footed():
 
 
 def test_velocity_profile_rate_limit():
-    prof = walk.VelocityProfile([(1.0, 0.0, 5.0)], t0=1.0, rate=0.5)
+    prof = VelocityProfile([(1.0, 0.0, 5.0)], t0=1.0, rate=0.5)
     cmds = [prof(t, 0.01) for t in np.arange(0.0, 4.0, 0.01)]
     assert cmds[50][0] == 0.0  # before t0
     assert np.max(np.abs(np.diff(np.array(cmds)[:, 0]))) <= 0.5 * 0.01 + 1e-12
     assert cmds[-1][0] == pytest.approx(1.0)
-    turn = walk.VelocityProfile([(0.0, 0.0, 0.5, 5.0)], t0=0.0, rate=0.5, yaw_rate=1.0)
+    turn = VelocityProfile([(0.0, 0.0, 0.5, 5.0)], t0=0.0, rate=0.5, yaw_rate=1.0)
     wz = np.array([turn(t, 0.01)[2] for t in np.arange(0.0, 1.0, 0.01)])
     assert np.max(np.diff(wz)) <= 1.0 * 0.01 + 1e-12 and wz[-1] == pytest.approx(0.5)

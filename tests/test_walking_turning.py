@@ -6,6 +6,10 @@ import pytest
 
 import backends
 import robots
+from harness.commands import Disturbances
+from harness.episode import run_episode
+from harness.falls import walking_falls
+from harness.recorder import TimeSeries
 from planners import Stance
 from wbc import WholeBodyController
 from wbc.walking import WalkingConfig, WalkingController, rot_z, wrap_angle, yaw_of
@@ -78,27 +82,26 @@ def test_turned_swing_foot_never_crosses_the_stance_foot(cassie, stance, turn):
 
 
 def _walk(controller: str, command, duration: float, drag=(0.0, 0.0), backend: str = "mujoco"):
-    """Closed loop: ``command(t)`` -> (v_x, v_y, omega_z); returns times, base yaw (unwrapped),
-    the walker and the joint trajectory."""
+    """Closed loop (harness.episode): ``command(t)`` -> (v_x, v_y, omega_z); returns times, base
+    yaw (unwrapped), the walker and the joint trajectory."""
     plant = robots.load("cassie")
     sim = backends.make(backend, plant)
     walker = WalkingController(robots.load("cassie"), WalkingConfig(controller=controller))
-    sim.reset(walker.wbc.equilibrium_configuration(plant.q_stand))
+    sim.reset(walker.equilibrium_configuration(plant.q_stand))
+    force = None
     if any(drag):
-        sim.set_external_force(lambda t: np.array([drag[0], drag[1], 0.0]) * min(max(t - 1.5, 0.0) / 5.0, 1.0))
-    ts, yaws, qs = [], [], []
-    for _ in range(int(round(duration / sim.control_dt))):
-        st = sim.measured_state()
-        contacts = sim.contacts()
-        force = {f: sum(contacts[c].normal_force for c in names) for f, names in plant.feet.items()}
-        res = walker.update(st.t, st.q, st.v, force, command(st.t))
-        sim.step(res.tau)
-        q = sim.state().q
-        assert q[2] > 0.55, f"fell at t = {st.t:.2f} s"
-        ts.append(st.t)
-        yaws.append(yaw_of(pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()))
-        qs.append(q.copy())
+        force = lambda t: np.array([drag[0], drag[1], 0.0]) * min(max(t - 1.5, 0.0) / 5.0, 1.0)  # noqa: E731
+    ts, qs = [], []
+
+    def record(_, tick):
+        ts.append(tick.t)
+        qs.append(tick.state.q.copy())
+
+    episode = run_episode(plant, sim, walker, lambda t, dt, state: command(t), duration,
+                          Disturbances(pelvis_force=force), TimeSeries(), record=record, fall=walking_falls(0.55))
     sim.close()
+    assert not episode.fell, f"fell at t = {episode.fall_state[0]:.2f} s"
+    yaws = [yaw_of(pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()) for q in qs]
     return np.array(ts), np.unwrap(yaws), walker, np.array(qs)
 
 
@@ -109,7 +112,7 @@ def test_turn_in_place_90_degrees():
                               2.0 + t_turn + 1.5)
     assert walker.base_heading == pytest.approx(np.pi / 2, abs=0.01)
     assert np.degrees(abs(yaw[-1] - np.pi / 2)) < 10.0
-    assert len(walker.steps) > 15 and walker.wbc.qp.failures == 0
+    assert len(walker.steps) > 15 and walker.qp_failures == 0
 
 
 @pytest.mark.slow

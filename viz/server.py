@@ -13,7 +13,7 @@ every interface and the child outlives a parent that is killed. This launcher
 * takes, besides meshcat's own commands, a batch of them in one ZMQ message
   (:data:`viz.channel.BATCH`), each handed to meshcat's handler in order, with one reply.
 
-Run as ``python viz/server.py --parent PID``; :func:`start_server` does that.
+Run as ``python -m viz.server --parent PID``; :func:`start_server` does that.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def start_server(timeout: float = 20.0) -> ServerProcess:
     Raises:
         RuntimeError: the server exited, or printed no addresses within ``timeout`` s.
     """
-    cmd = [sys.executable, "-u", os.path.abspath(__file__), "--parent", str(os.getpid())]
+    cmd = [sys.executable, "-u", "-m", "viz.server", "--parent", str(os.getpid())]
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + timeout
@@ -151,8 +151,6 @@ def _serve(parent: int) -> None:
 if __name__ == "__main__":
     import argparse
 
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # for viz.channel
-
-    p = argparse.ArgumentParser(description="meshcat server bound to 127.0.0.1 (see viz/server.py)")
+    p = argparse.ArgumentParser(description="meshcat server bound to 127.0.0.1 (python -m viz.server)")
     p.add_argument("--parent", type=int, default=os.getppid(), help="stop when this process is gone")
     _serve(p.parse_args().parent)

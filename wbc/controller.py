@@ -248,6 +248,35 @@ class WholeBodyController:
             self.swing_position[foot].active = foot not in stance
             self.swing_orientation[foot].active = foot not in stance
 
+    @property
+    def qp_failures(self) -> int:
+        """QP solves that failed so far (the fallback torques were used)."""
+        return self.qp.failures
+
+    def set_zero_torque(self, motors: np.ndarray) -> None:
+        """Motors (nu,) bool whose torque the QP holds at zero (e.g. a passive stance ankle)."""
+        self.qp.set_zero_torque(motors)
+
+    def set_com_weight(self, weight, axes: slice | tuple[int, ...] = slice(None)) -> None:
+        """Weight of the COM task on ``axes`` (world x, y, z; default all): a number or one per axis."""
+        self.com.weight[axes] = weight
+
+    def set_leg_yaw(self, targets: np.ndarray, weights: np.ndarray) -> None:
+        """References (k,) rad and weights (k,) of the hip-yaw task (one entry per
+        :attr:`leg_yaw_joints` item, in its order); no-op without a hip-yaw task."""
+        if self.leg_yaw is None:
+            return
+        self.leg_yaw.target[:] = targets
+        self.leg_yaw.weight[:] = weights
+
+    def solve(self, q: np.ndarray | None = None, v: np.ndarray | None = None) -> QPResult:
+        """The QP at the state the cache holds (``cache.update`` it first).
+
+        ``q`` (nq,), ``v`` (nv,): that state, for the passive spring torques of a controller
+        model with compliant springs (without them the QP gets none).
+        """
+        return self.qp.solve(self.cache, None if q is None else self.passive_torque(q, v))
+
     def passive_torque(self, q: np.ndarray, v: np.ndarray) -> np.ndarray | None:
         """(nv,) spring torques when the springs are compliant in the controller's model, else None."""
         if self.config.rigid_springs or not self.robot.spring_joints:

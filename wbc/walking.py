@@ -15,6 +15,10 @@ Per control tick (:meth:`WalkingController.update`):
    the ground), posture;
 5. the QP solve: torques.
 
+:meth:`WalkingController.update` takes everything a caller commands (the velocity, the E4
+velocity bias) and returns the torques with a :class:`WalkingTelemetry` of the tick: what a
+caller records or draws, so that it never reads the controller's internals.
+
 Nothing is robot-specific: feet, soles and the stance-ankle motor come from the model.
 """
 
@@ -155,8 +159,10 @@ class WalkingConfig:
 
 @dataclass
 class StepRecord:
-    """One touchdown: time, stance that ended, pre-impact states, commanded and actual steps
-    (step frame), the new foothold (world), the step frame's heading and the base yaw."""
+    """One touchdown: time, stance that ended, pre-impact states (2,) ``[p, v]``, commanded and
+    actual steps (2,) (step frame), the new foothold (3,) (world), the step frame's heading,
+    the base yaw, and the S2S models (8,) ``[A (row-major), B, C]`` of the stance that ended
+    after learning from this step (set at the end of the touchdown's tick)."""
 
     t: float
     stance: str
@@ -167,6 +173,87 @@ class StepRecord:
     foothold: np.ndarray
     heading: float = 0.0  # rad: the frame of the step that ended (its u_cmd, u_actual, x_*)
     base_yaw: float = 0.0  # rad: measured base yaw at the touchdown
+    theta_sagittal: np.ndarray | None = None
+    theta_lateral: np.ndarray | None = None
+
+
+#: phases of a walk: quiet double-support stance, the launch (COM shift), stepping
+PHASES = ("settle", "launch", "walk")
+
+
+@dataclass
+class WalkingTelemetry:
+    """What one tick of :meth:`WalkingController.update` planned and commanded (copies).
+
+    Attributes:
+        t: time of the tick, s.
+        phase: ``"settle"``, ``"launch"`` or ``"walk"``.
+        stance: the stance foot (in settle and launch: the first stance foot).
+        u_cmd: (2,) commanded step (sagittal, lateral) in the step frame, m.
+        x_sagittal, x_lateral: (2,) S2S states ``[p, v]`` now (relative to the stance pivot,
+            heading frame; the velocity includes the bias), m, m/s.
+        swing_ref: (3,) swing sole position reference, world, m.
+        swing_target: (3,) where the swing foot is planned to land, world, m.
+        predicted_state: (6,) predicted pre-impact COM state in the world, ``[position,
+            velocity]`` (position: stance pivot + predicted S2S position, height z0).
+        base_heading_cmd: commanded base heading (the integrated yaw-rate command), rad.
+        solved: the QP solved (else its fallback torques were used).
+        stance_sole: (3,) world position of the stance sole, the origin of the COM height.
+        swing_foot: (3,) world position of the swing sole, from the controller's kinematics
+            at the measured state.
+        com: (3,) COM of the controller's model at the measured state, m.
+        com_height_ref: the COM height reference the QP was given, above ``stance_sole[2]``, m.
+        tau: (nu,) torques.
+        steps: the touchdowns of this tick (none, or one), with their S2S models.
+    """
+
+    t: float
+    phase: str
+    stance: Stance
+    u_cmd: np.ndarray
+    x_sagittal: np.ndarray
+    x_lateral: np.ndarray
+    swing_ref: np.ndarray
+    swing_target: np.ndarray
+    predicted_state: np.ndarray
+    base_heading_cmd: float
+    solved: bool
+    stance_sole: np.ndarray
+    swing_foot: np.ndarray
+    com: np.ndarray
+    com_height_ref: float
+    tau: np.ndarray
+    steps: tuple[StepRecord, ...] = ()
+
+
+@dataclass
+class WalkingResult:
+    """The output of one tick: the QP's result and the tick's telemetry (``tau``, ``solved``,
+    ``status`` and ``timings`` are the QP result's)."""
+
+    qp: QPResult
+    telemetry: WalkingTelemetry
+
+    @property
+    def tau(self) -> np.ndarray:
+        return self.qp.tau
+
+    @property
+    def solved(self) -> bool:
+        return self.qp.solved
+
+    @property
+    def status(self) -> str:
+        return self.qp.status
+
+    @property
+    def timings(self) -> dict[str, float]:
+        return self.qp.timings
+
+
+def _model_vector(model: planners.S2SModel) -> np.ndarray:
+    """(8,) ``[A (row-major), B, C]`` of an S2S model."""
+    return np.concatenate([model.A.ravel(), model.B, model.C])
 
 
 def yaw_of(rot: np.ndarray) -> float:
@@ -226,6 +313,7 @@ class WalkingController:
             lo, hi = robot.model.lowerPositionLimit[iq], robot.model.upperPositionLimit[iq]
             margin = np.minimum(cfg.yaw_limit_margin, (hi - lo) / 4)
             self._yaw_lo, self._yaw_hi = lo + margin, hi - margin
+            self._yaw_targets, self._yaw_weights = np.zeros(len(iq)), np.zeros(len(iq))
         self.steps: list[StepRecord] = []
         self.u_cmd = np.zeros(2)
         self.x_pre = np.zeros((2, 2))  # predicted pre-impact states (sagittal, lateral)
@@ -252,6 +340,8 @@ class WalkingController:
         #: steps not learned from, by reason (safeguards: "warmup", "qp_failure", "slip", "timing")
         self.frozen_steps: dict[str, int] = {}
         self._slips: deque = deque(maxlen=10)  # stance displacement of the last steps, m (the usual creep)
+        self._phase = "settle"
+        self._com_height_ref = 0.0
 
     def _dead_zone(self) -> np.ndarray | float:
         """Dead zone per prediction-error component (state tracking only, see WalkingConfig)."""
@@ -278,8 +368,8 @@ class WalkingController:
         self._launch_from = c0.copy()
         self._launch_to = np.array([c0[0], ps[1] + stance.lateral_sign * cfg.launch_offset, ground + cfg.z0])
         self.wbc.set_stance({"left", "right"})
-        self.wbc.qp.set_zero_torque(np.zeros(self.robot.nu, dtype=bool))
-        self.wbc.com.weight[:] = np.broadcast_to(cfg.wbc.com.weight, (3,))
+        self.wbc.set_zero_torque(np.zeros(self.robot.nu, dtype=bool))
+        self.wbc.set_com_weight(np.broadcast_to(cfg.wbc.com.weight, (3,)))
 
     def _launch(self, t: float) -> QPResult:
         """Double support: COM along a smoothstep (zero end velocities) to the launch point."""
@@ -290,7 +380,7 @@ class WalkingController:
         rz = self.rz
         self.wbc.com.set_reference(rz @ (self._launch_from + h * delta), rz @ (dh * delta), rz @ (ddh * delta))
         self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
-        return self.wbc.qp.solve(self.cache)
+        return self.wbc.solve()
 
     # ------------------------------------------------------------------ setup
     def _ankle_motor(self, foot: str) -> int:
@@ -346,7 +436,7 @@ class WalkingController:
         mask = np.zeros(self.robot.nu, dtype=bool)
         if self.config.zero_stance_ankle_torque:
             mask[self.ankle_motor[stance.value]] = True
-        self.wbc.qp.set_zero_torque(mask)
+        self.wbc.set_zero_torque(mask)
 
     def _start_step(self, t: float) -> None:
         """Remember where the swing foot and COM start this step (step frame)."""
@@ -356,7 +446,7 @@ class WalkingController:
         self.swing_start = (self.rz.T @ (pw - ps))[:2]
         self.com_z_start = float(self.cache.com[2] - self.cache.placement(self.sole[stance.value]).translation[2])
         self._stance_start = ps
-        self._step_failures0 = self.wbc.qp.failures
+        self._step_failures0 = self.wbc.qp_failures
         self._swing_yaw_start = self._foot_yaw(stance.other.value)
 
     def _foot_yaw(self, foot: str) -> float:
@@ -392,15 +482,17 @@ class WalkingController:
             return
         q = self.cache.q
         base_yaw = yaw_of(self.cache.placement(self._base).rotation)
+        targets, weights = self._yaw_targets, self._yaw_weights
         for k, (foot, (_, sign)) in enumerate(self.wbc.leg_yaw_joints.items()):
             if foot == stance.value:
                 delta = wrap_angle(base_yaw - base_heading)
-                task.weight[k] = self.config.stance_yaw_weight
+                weights[k] = self.config.stance_yaw_weight
             else:
                 delta = wrap_angle(swing_heading - self._foot_yaw(foot))
-                task.weight[k] = self.config.swing_yaw_weight
-            task.target[k] = q[task.iq[k]] + sign * delta
-        np.clip(task.target, self._yaw_lo, self._yaw_hi, out=task.target)
+                weights[k] = self.config.swing_yaw_weight
+            targets[k] = q[task.iq[k]] + sign * delta
+        np.clip(targets, self._yaw_lo, self._yaw_hi, out=targets)
+        self.wbc.set_leg_yaw(targets, weights)
 
     # ------------------------------------------------------------------ tick
     def s2s_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -412,9 +504,28 @@ class WalkingController:
         b = self.velocity_bias
         return np.array([p[0], v[0] + b[0]]), np.array([p[1], v[1] + b[1]])
 
+    def equilibrium_configuration(self, q: np.ndarray) -> np.ndarray:
+        """q (nq,) with the springs deflected as at rest under this controller (start the engine
+        there: see :meth:`WholeBodyController.equilibrium_configuration`)."""
+        return self.wbc.equilibrium_configuration(q)
+
+    @property
+    def qp_failures(self) -> int:
+        """QP solves that failed so far."""
+        return self.wbc.qp_failures
+
+    def diagnostics(self) -> dict:
+        """What the run's summary reports of the controller: QP failures, the learning
+        diagnostics of the stepping controller (with the steps not learned from, by reason),
+        the number of steps, and the sagittal estimator's updates and both estimators' refusals."""
+        return {"qp_failures": int(self.qp_failures),
+                "learning": {**self.stepping.diagnostics(), "frozen_steps_by_reason": dict(self.frozen_steps)},
+                "steps": len(self.steps), "estimator_updates": self.stepping.sagittal.n_updates,
+                "estimator_refusals": self.stepping.sagittal.n_refused + self.stepping.lateral.n_refused}
+
     def update(self, t: float, q: np.ndarray, v: np.ndarray, swing_contact_force: dict[str, float],
-               v_des: tuple[float, float]) -> QPResult:
-        """One control tick.
+               v_des: tuple[float, float], velocity_bias: np.ndarray | None = None) -> WalkingResult:
+        """One control tick: the torques and the tick's :class:`WalkingTelemetry`.
 
         Args:
             t: time, s.
@@ -422,7 +533,43 @@ class WalkingController:
             swing_contact_force: foot name -> total normal force on its contact points, N.
             v_des: commanded ``(v_x, v_y)`` (m/s) or ``(v_x, v_y, omega_z)`` (m/s, rad/s) in the
                 heading frame; the heading of each step is yawed by the commanded turn.
+            velocity_bias: (2,) bias (heading frame, m/s) added to the COM velocity of the S2S
+                state from this tick on (the E4 experiment); None keeps the last one
+                (initially ``config.s2s_velocity_bias``).
         """
+        if velocity_bias is not None:
+            self.velocity_bias[:] = velocity_bias
+        n_steps = len(self.steps)
+        res = self._tick(t, q, v, swing_contact_force, v_des)
+        return WalkingResult(res, self._telemetry(t, res, n_steps))
+
+    def _telemetry(self, t: float, res: QPResult, n_steps: int) -> WalkingTelemetry:
+        """The telemetry of the tick that just ran (``n_steps``: the steps before it)."""
+        stance = self.clock.stance
+        pivot = self.pivot_position(stance.value)  # the origin of the S2S state
+        c, s = np.cos(self.heading), np.sin(self.heading)
+        rot = np.array([[c, -s], [s, c]])
+        p = rot @ self.x_pre[:, 0]
+        vel = rot @ self.x_pre[:, 1]
+        predicted = np.array([pivot[0] + p[0], pivot[1] + p[1], pivot[2] + self.config.z0, vel[0], vel[1], 0.0])
+        sole = self.cache.placement(self.sole[stance.value]).translation.copy()
+        if self._phase == "walk":
+            height_ref = self._com_height_ref
+        else:
+            height_ref = float(self.wbc.com.target[2] - sole[2])
+        new = tuple(self.steps[n_steps:])
+        for step in new:
+            step.theta_sagittal = _model_vector(self.stepping.sagittal.model(step.stance))
+            step.theta_lateral = _model_vector(self.stepping.lateral.model(step.stance))
+        return WalkingTelemetry(
+            t=t, phase=self._phase, stance=stance, u_cmd=self.u_cmd.copy(), x_sagittal=self.x_now[0].copy(),
+            x_lateral=self.x_now[1].copy(), swing_ref=self.swing_ref.copy(), swing_target=self.swing_target.copy(),
+            predicted_state=predicted, base_heading_cmd=float(self.base_heading), solved=bool(res.solved),
+            stance_sole=sole, swing_foot=self.cache.placement(self.sole[stance.other.value]).translation.copy(),
+            com=self.cache.com.copy(), com_height_ref=height_ref, tau=np.array(res.tau, dtype=float), steps=new)
+
+    def _tick(self, t: float, q: np.ndarray, v: np.ndarray, swing_contact_force: dict[str, float],
+              v_des: tuple[float, float]) -> QPResult:
         cfg = self.config
         t0 = time.perf_counter()
         self.cache.update(q, v)
@@ -432,17 +579,20 @@ class WalkingController:
             self.wbc.reset_references(q)
             self.wbc.set_stance({"left", "right"})
         if t - self._t_settle < cfg.settle_time:
-            return self.wbc.qp.solve(self.cache)
+            self._phase = "settle"
+            return self.wbc.solve()
         if self._t_start is None:
             self._begin_launch(t)
         if t - self._t_start < cfg.launch_time:
+            self._phase = "launch"
             return self._launch(t)
+        self._phase = "walk"
         vx, vy, wz = self._command(v_des)
         if not self._started:
             self.clock.reset(cfg.first_stance, t)
             self._set_stance(self.clock.stance)
             self._start_step(t)
-            self.wbc.com.weight[:2] = 0.0
+            self.wbc.set_com_weight(0.0, axes=slice(0, 2))
             self._started = True
             self._t_prev = t
         # the commanded base heading turns at the commanded rate
@@ -466,7 +616,7 @@ class WalkingController:
             creep = float(np.median(self._slips)) if self._slips else 0.0
             self._slips.append(slip)
             clean, reason = cfg.safeguards.step_is_clean(
-                qp_failures=self.wbc.qp.failures - self._step_failures0,
+                qp_failures=self.wbc.qp_failures - self._step_failures0,
                 slip=slip - creep,
                 timing_error=abs(t_step - expected) / cfg.t_ssp if impact else float("inf"),
                 step_index=len(self.steps) + 1)
@@ -535,11 +685,12 @@ class WalkingController:
         self.wbc.swing_orientation[swing].set_reference(swing_rot, np.zeros(3), np.zeros(3))
         self._set_yaw_references(stance, self.base_heading, swing_heading)
         com = self.trajectories.com_height(tau, self.com_z_start, cfg.z0, cfg.t_ssp)
+        self._com_height_ref = float(com.pos)
         self.wbc.com.set_reference(np.array([0.0, 0.0, sole[2] + com.pos]), np.array([0.0, 0.0, com.vel]),
                                    np.array([0.0, 0.0, com.acc]))
         self.wbc.base_orientation.set_reference(rot_z(self.base_heading), np.array([0.0, 0.0, wz]), np.zeros(3))
         # --- QP
         t1 = time.perf_counter()
-        res = self.wbc.qp.solve(self.cache, self.wbc.passive_torque(q, v))
+        res = self.wbc.solve(q, v)
         res.timings.update(pinocchio=self._t_pin, planner=t1 - t0 - self._t_pin)
         return res

@@ -1,0 +1,104 @@
+"""The figure of a walking run (matplotlib, imported on call).
+
+:func:`walk_plot` draws a walk's recorded columns (``t``, ``v_cmd``, ``q``, ``com`` per tick;
+``step_t``, ``step_foothold``, ``step_u_cmd``, ``step_u_actual``, ``step_theta_*`` per step):
+commanded and actual velocity (and yaw rate when turning), commanded and actual steps, the
+learned S2S models relative to where they started, and the COM height.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .metrics import foot_placement_velocity
+
+
+def walk_title(robot: str, controller: str, backend: str, *, payload: float = 0.0, drag: str | None = None,
+               push: str | None = None, slope: float = 0.0, velocity_bias: float = 0.0, leg_scale: float = 1.0,
+               plant_label: str | None = None, plant_file: str | None = None) -> str:
+    """robot, controller, engine and the disturbances of a run, for its plot."""
+    parts = [f"{robot} / {controller} / {backend}"]
+    for value, unit in ((payload, "kg payload"), (drag, "N drag"), (push, "push"), (slope, "rad slope"),
+                        (velocity_bias, "m/s velocity bias")):
+        if value:
+            parts.append(f"{value} {unit}")
+    if leg_scale != 1.0:
+        parts.append(f"legs x{leg_scale:g}")
+    if plant_label is not None:
+        parts.append(f"plant {plant_label}")
+    if plant_file:
+        parts.append(f"plant file {os.path.basename(plant_file)}")
+    return ", ".join(parts)
+
+
+def walk_plot(series: dict[str, np.ndarray], path: str, meta: dict | None = None) -> None:
+    """The run's figure, written to ``path``. ``meta`` (optional): ``title``, ``plateaus``
+    (summary entries: their measurement windows are shaded with the error written on them) and
+    ``fell_at`` (s)."""
+    import matplotlib.pyplot as plt
+
+    meta = meta or {}
+    fig, ax = plt.subplots(6, 1, figsize=(10, 16), sharex=True)
+    t = series.get("t", np.zeros(0))
+    if len(t):
+        ax[0].plot(t, series["v_cmd"][:, 0], "k--", label="commanded vx")
+        ax[0].plot(t, series["v_cmd"][:, 1], "k:", label="commanded vy")
+    if "step_t" in series and len(series["step_t"]) > 2:
+        st = series["step_t"]
+        tv, v = foot_placement_velocity(st, series["step_foothold"])
+        ax[0].plot(tv, v[:, 0], ".-", ms=3, label="actual vx (foot placement)")
+        ax[0].plot(tv, v[:, 1], ".-", ms=3, label="actual vy (foot placement)")
+        ax[1].plot(st, series["step_u_cmd"][:, 0], ".", ms=3, label="commanded step x")
+        ax[1].plot(st, series["step_u_actual"][:, 0], "x", ms=3, label="actual step x")
+        ax[1].plot(st, series["step_u_cmd"][:, 1], ".", ms=3, label="commanded step y")
+        ax[1].plot(st, series["step_u_actual"][:, 1], "x", ms=3, label="actual step y")
+        # the learned S2S models relative to where they started: A and B entries in % of their
+        # initial value, the offsets C in their own units (m, m/s)
+        names = ["A11", "A12", "A21", "A22", "B1", "B2"]
+        for row, key, axis in ((2, "step_theta_sagittal", "sagittal"), (3, "step_theta_lateral", "lateral")):
+            theta = series[key]
+            base = theta[0]
+            for k, name in enumerate(names):
+                ref = base[k] if abs(base[k]) > 1e-6 else 1.0
+                ax[row].plot(st, 100.0 * (theta[:, k] - base[k]) / abs(ref), label=name)
+            ax[4].plot(st, theta[:, 6] - base[6], label=f"C1 {axis} (m)")
+            ax[4].plot(st, theta[:, 7] - base[7], label=f"C2 {axis} (m/s)")
+    if "v_cmd" in series and series["v_cmd"].shape[1] > 2 and np.any(series["v_cmd"][:, 2] != 0):  # turning
+        q = series["q"]
+        from robots.spatial import base_yaw
+
+        yaw = np.unwrap(base_yaw(q))
+        rate = np.gradient(yaw, t) if len(t) > 1 else np.zeros_like(t)
+        k = max(len(t) // 2000, 1)
+        ax[0].plot(t, series["v_cmd"][:, 2], "k-.", label="commanded wz (rad/s)")
+        ax[0].plot(t[::k], np.convolve(rate, np.ones(300) / 300, "same")[::k], label="actual wz (rad/s, 0.3 s mean)")
+    for pl in meta.get("plateaus", []):  # the measurement windows and their errors
+        lo, hi = pl["window_s"]
+        ax[0].axvspan(lo, hi, color="tab:green", alpha=0.12)
+        if pl.get("error") is not None:
+            ax[0].text((lo + hi) / 2, 0.97, f"err {pl['error'][0]:+.3f}\n{pl['error'][1]:+.3f}", ha="center",
+                       va="top", fontsize=7, transform=ax[0].get_xaxis_transform())
+    if meta.get("fell_at") is not None:
+        for a in ax:
+            a.axvline(meta["fell_at"], color="r", lw=1.5)
+        ax[0].text(meta["fell_at"], 0.5, " fell", color="r", transform=ax[0].get_xaxis_transform())
+    ax[0].set_ylabel("velocity (m/s),\nyaw rate (rad/s)")
+    ax[1].set_ylabel("step size (m)")
+    ax[2].set_ylabel("sagittal S2S A, B\n(% of initial)")
+    ax[3].set_ylabel("lateral S2S A, B\n(% of initial)")
+    ax[4].set_ylabel("S2S offsets C\n(change: m, m/s)")
+    if len(t):
+        ax[5].plot(t, series["com"][:, 2], label="COM height")
+    ax[5].set_ylabel("COM height (m)")
+    ax[5].set_xlabel("time (s)")
+    if meta.get("title"):
+        ax[0].set_title(meta["title"], fontsize=10)
+    for a in ax:
+        if a.get_legend_handles_labels()[0]:  # no steps yet: nothing to label
+            a.legend(fontsize=7, ncol=4)
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
