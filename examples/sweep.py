@@ -118,10 +118,8 @@ def main(argv: list[str] | None = None) -> dict:
     for opt, path in (("--plant", args.plant), ("--plant-map", args.plant_map)):
         if path is not None and not os.path.isfile(path):
             p.error(f"{opt} {path!r}: no such file")
-    if args.plant and args.backend != "mujoco":
-        p.error("--plant needs --backend mujoco")
     if args.plant:
-        import backends  # plant file and map checked now, before any run folder
+        import backends  # plant file and map checked now, before any run folder (MJCF: mujoco, URDF: pybullet)
 
         try:
             backends.check_plant_files(args.plant, args.plant_map, args.backend, robot=getattr(args, "robot", None))
