@@ -18,15 +18,12 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import backends  # noqa: E402
-import robots  # noqa: E402
+import backends
+import robots
 
 #: PD gains per motor kind (hip roll, hip yaw, hip pitch, knee, foot), joint side.
 KP = np.array([400.0, 400.0, 600.0, 600.0, 100.0] * 2)

@@ -44,13 +44,14 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
 
 import backends  # noqa: E402
 import robots  # noqa: E402
-from peer_worker import _arr, _pack, read, write  # noqa: E402
+from harness.commands import ComDip, Disturbances  # noqa: E402
+from harness.episode import run_episode  # noqa: E402
+from peer_worker import _arr, _pack, read, write  # noqa: E402  (the module next to this script)
 from wbc import WholeBodyController  # noqa: E402
+from wbc.standing import StandingController  # noqa: E402
 
 #: per peer: interpreters to try (first found), pip requirements (binary wheels only)
 PEER_ENVS = {
@@ -153,10 +154,10 @@ class Stepwise:
 def record(robot, ticks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """States of a stepwise G1 standing run in MuJoCo with two 25 N pelvis pushes."""
     sim = backends.make("mujoco", robot)
-    ctrl = WholeBodyController(robot)
+    ctrl = StandingController(robot)
     q0 = ctrl.equilibrium_configuration(robot.q_stand)
     sim.reset(q0)
-    ctrl.reset_references(q0)
+    ctrl.start(q0)
     dur = ticks * sim.control_dt
 
     def push(t: float) -> np.ndarray:
@@ -166,12 +167,14 @@ def record(robot, ticks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]
             return np.array([25.0, 0.0, 0.0])
         return np.zeros(3)
 
-    sim.set_external_force(push)
     qs, vs = np.empty((ticks, robot.model.nq)), np.empty((ticks, robot.model.nv))
-    for k in range(ticks):
-        s = sim.measured_state()
-        qs[k], vs[k] = s.q, s.v
-        sim.step(ctrl.compute(s.q, s.v).tau)
+
+    def keep(_, tick) -> None:  # the measured states, in order
+        qs[keep.k], vs[keep.k] = tick.measured.q, tick.measured.v
+        keep.k += 1
+
+    keep.k = 0
+    run_episode(robot, sim, ctrl, ComDip(0.0, 0.0), dur, Disturbances(pelvis_force=push), record=keep)
     fell = bool(sim.state().q[2] < 0.7 * q0[2])
     sim.close()
     return qs, vs, q0, fell

@@ -1,10 +1,10 @@
 """Largest horizontal push a standing Cassie survives under the TSC-QP stance controller.
 
 The push is a force on the pelvis, 0.5 s long, starting at t = 1 s of a 4 s run (the
-controller and start of ``examples/stand.py``: spring equilibrium, hold the pose). A run
-is survived when the pelvis never drops below 70 % of its standing height and never tilts
-by more than 45 degrees (``examples/stand.py``'s fall test). The largest survived force is
-bracketed by doubling from ``--start`` N, then bisected down to ``--resolution`` N.
+controller and start of ``examples/stand.py``: spring equilibrium, hold the pose; the loop
+of ``harness.episode``). A run is survived when the pelvis never drops below 70 % of its
+standing height and never tilts by more than 45 degrees (``harness.falls.standing_falls``).
+The largest survived force is bracketed by doubling from ``--start`` N, then bisected down to ``--resolution`` N.
 
     python benchmarks/bench_push.py                               # MuJoCo, +x and +y
     python benchmarks/bench_push.py --backends mujoco pybullet --directions x y -y
@@ -13,20 +13,17 @@ bracketed by doubling from ``--start`` N, then bisected down to ``--resolution``
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "examples"))
-
-import backends  # noqa: E402
-import robots  # noqa: E402
-import stand  # noqa: E402  (fall criteria and push directions of the stand example)
-from wbc import WholeBodyController  # noqa: E402
+import backends
+import robots
+from harness.commands import PUSH_DIRECTIONS as DIRECTIONS
+from harness.commands import ComDip, Disturbances
+from harness.episode import run_episode
+from harness.falls import standing_falls
+from wbc.standing import StandingController
 
 PUSH_AT, PUSH_FOR, DURATION = 1.0, 0.5, 4.0
 
@@ -43,21 +40,17 @@ class Pusher:
     def survives(self, force: np.ndarray) -> tuple[bool, float]:
         """Run 4 s with the push ``force`` (3,) N; (survived, time of the fall or the run's end)."""
         sim = self.sim
-        ctrl = WholeBodyController(self.robot)
+        ctrl = StandingController(self.robot)
         q0 = ctrl.equilibrium_configuration(self.robot.q_stand)
         sim.reset(q0)
-        ctrl.reset_references(q0)
-        sim.set_external_force(backends.pulse(force, PUSH_AT, PUSH_FOR))
-        com0 = ctrl.com.target.copy()
-        zeros = np.zeros(3)
-        z0 = q0[2]
+        ctrl.start(q0)
         self.runs += 1
-        for _ in range(int(round(DURATION / sim.control_dt))):
-            s = sim.measured_state()
-            if s.q[2] < stand.FALL_HEIGHT_FRACTION * z0 or stand.tilt_deg(s.q) > stand.FALL_TILT_DEG:
-                return False, s.t
-            ctrl.com.set_reference(com0, zeros, zeros)
-            sim.step(ctrl.compute(s.q, s.v).tau)
+        hold = ComDip(0.0, 0.0)  # no COM offset: hold the pose
+        episode = run_episode(self.robot, sim, ctrl, hold, DURATION,
+                              Disturbances(pelvis_force=backends.pulse(force, PUSH_AT, PUSH_FOR)),
+                              fall=standing_falls(q0[2]))
+        if episode.fell:
+            return False, episode.fall_state[0]
         return True, sim.time
 
     def close(self) -> None:
@@ -89,7 +82,7 @@ def largest_push(pusher: Pusher, direction: np.ndarray, start: float, resolution
 def main(argv: list[str] | None = None) -> list[dict]:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--backends", nargs="+", default=["mujoco"], choices=backends.available())
-    p.add_argument("--directions", nargs="+", default=["x", "y"], choices=sorted(stand.DIRECTIONS))
+    p.add_argument("--directions", nargs="+", default=["x", "y"], choices=sorted(DIRECTIONS))
     p.add_argument("--start", type=float, default=20.0, help="first force tried, N (doubled until a fall)")
     p.add_argument("--resolution", type=float, default=2.5, help="bisect until the bracket is this narrow, N")
     p.add_argument("--limit", type=float, default=1000.0, help="give up doubling above this force, N")
@@ -104,7 +97,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         pusher = Pusher(robot, name)
         try:
             for d in args.directions:
-                direction = np.array([*stand.DIRECTIONS[d], 0.0])
+                direction = np.array([*DIRECTIONS[d], 0.0])
                 log(f"{name}, push along {d}:")
                 t0 = time.perf_counter()
                 runs0 = pusher.runs

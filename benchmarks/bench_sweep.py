@@ -1,4 +1,4 @@
-"""Sweep throughput: the same runs on 1 and on J local processes (examples/runner.LocalPool).
+"""Sweep throughput: the same runs on 1 and on J local processes (harness.batch.LocalPool).
 
     python benchmarks/bench_sweep.py                 # 4 runs of 4 s, 1 process then 2
     python benchmarks/bench_sweep.py --runs 6 --jobs 2 --duration 6
@@ -17,17 +17,18 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import shutil  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples"))
-from runner import LocalPool, RunSpec, run_all  # noqa: E402
+from harness.batch import LocalPool, RunSpec, run_all  # noqa: E402
+
+WALK = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples", "walk.py")
 
 
 def specs(folder: str, runs: int, duration: float, backend: str) -> list[RunSpec]:
     return [RunSpec("walk", ("--backend", backend, "--duration", f"{duration:g}", "--profile", "0.5:0:10",
-                             "--plant-seed", str(k)), os.path.join(folder, f"run{k}"), {"k": k}) for k in range(runs)]
+                             "--plant-seed", str(k)), os.path.join(folder, f"run{k}"), {"k": k}, script=WALK)
+            for k in range(runs)]
 
 
 def main() -> None:

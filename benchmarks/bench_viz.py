@@ -25,19 +25,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import mujoco
+import numpy as np
+import pinocchio as pin
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
-
-import robots  # noqa: E402
-import viz  # noqa: E402
+import robots
+import viz
 
 CONTROL_DT = 0.001
 

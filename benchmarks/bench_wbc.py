@@ -3,9 +3,10 @@
 Everything is measured in one process, because on a shared 2-core machine only figures
 from one run compare (``--repeat`` runs the whole measurement again):
 
-1. ``tick``: a standing run on MuJoCo (2 kHz simulation, 1 kHz control, ``--ticks`` ticks,
-   started from ``ctrl.equilibrium_configuration(robot.q_stand)`` as ``examples/stand.py``
-   does). Each ``WholeBodyController.compute`` call is timed as a whole and split with the
+1. ``tick``: a standing run on MuJoCo (2 kHz simulation, 1 kHz control, ``--ticks`` ticks of
+   ``harness.episode.Episode.tick`` with a ``wbc.standing.StandingController``, started from
+   its spring equilibrium as ``examples/stand.py`` does). Each ``WholeBodyController.compute``
+   call is timed as a whole (the telemetry's ``compute_s``) and split with the
    controller's own timings into Pinocchio terms (``cache.update`` plus the frame
    Jacobians and drifts the assembly fetches), QP assembly, the ProxQP solve and the rest
    (result extraction). Every tick's QP, exactly the arrays handed to the solver (H, g, A,
@@ -19,7 +20,7 @@ from one run compare (``--repeat`` runs the whole measurement again):
    ``TaskSpaceQP.reference_problem`` at the same ticks, solved the same bare way; the
    torques it gives are compared with the controller's.
 4. ``closed loop``: real-time factor (simulated time / wall time) of the whole loop
-   (observe, set references, compute, step) on MuJoCo and on PyBullet with
+   (``harness.episode.run_episode``: observe, set references, compute, step) on MuJoCo and on PyBullet with
    ``armature="rotors"`` (its default) and ``armature="none"``.
 
     python benchmarks/bench_wbc.py                      # 6000 ticks, 3 bare passes, all RTFs
@@ -30,18 +31,17 @@ from one run compare (``--repeat`` runs the whole measurement again):
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
 import numpy as np
+from proxsuite import proxqp
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import backends  # noqa: E402
-import robots  # noqa: E402
-from proxsuite import proxqp  # noqa: E402
-from wbc import WholeBodyController  # noqa: E402
+import backends
+import robots
+from harness.commands import ComDip
+from harness.episode import Episode, run_episode
+from wbc.standing import StandingController
 
 NAMES = ("H", "g", "A", "b", "C", "l", "u", "l_box", "u_box")
 
@@ -73,12 +73,16 @@ class Store:
         return a["H"].shape[1], a["A"].shape[1], a["C"].shape[1], a["l_box"] is not None
 
 
+#: the standing command: no COM offset (hold the pose)
+HOLD = ComDip(0.0, 0.0)
+
+
 def make_controller(robot, backend: str, **options):
     sim = backends.make(backend, robot, **options)
-    ctrl = WholeBodyController(robot)
+    ctrl = StandingController(robot)
     q0 = ctrl.equilibrium_configuration(robot.q_stand)  # springs loaded as at rest
     sim.reset(q0)
-    ctrl.reset_references(q0)
+    ctrl.start(q0)
     return sim, ctrl
 
 
@@ -89,10 +93,9 @@ def solver_x(qp) -> np.ndarray:
 def standing_ticks(robot, ticks: int, reference: bool, profile: bool = False) -> dict:
     """Time ``ticks`` controller ticks on MuJoCo and capture every QP."""
     sim, ctrl = make_controller(robot, "mujoco")
-    qp = ctrl.qp
+    qp = ctrl.wbc.qp
     reference = reference and hasattr(qp, "reference_problem")
-    com0 = ctrl.com.target.copy()
-    zeros = np.zeros(3)
+    episode = Episode(robot, sim, ctrl, HOLD)
     store = Store(problem_arrays(qp), ticks)
     ref = Store(qp.reference_problem(ctrl.cache), ticks) if reference else None
     xs = np.empty((ticks, store.dims[0]))
@@ -106,21 +109,18 @@ def standing_ticks(robot, ticks: int, reference: bool, profile: bool = False) ->
 
         prof = cProfile.Profile()
     for k in range(ticks):
-        s = sim.measured_state()
-        ctrl.com.set_reference(com0, zeros, zeros)
         tau_prev = qp.tau_prev.copy()
         if prof is not None:
             prof.enable()
-        t0 = time.perf_counter()
-        res = ctrl.compute(s.q, s.v)
-        t1 = time.perf_counter()
+        tick = episode.tick()  # observe -> reference -> compute -> step (the QP's arrays stay until the next solve)
         if prof is not None:
             prof.disable()
-        t_tick[k] = t1 - t0
+        tel = tick.telemetry
+        t_tick[k] = tel.compute_s
         for key in parts:
-            parts[key][k] = res.timings.get(key, 0.0)
-        solved[k] = res.solved
-        taus[k] = res.tau
+            parts[key][k] = tel.timings.get(key, 0.0)
+        solved[k] = tel.solved
+        taus[k] = tel.tau
         store.put(k, problem_arrays(qp))
         xs[k] = solver_x(qp)
         if ref is not None:  # the literal QP at this tick (built with this tick's tau_prev)
@@ -128,7 +128,6 @@ def standing_ticks(robot, ticks: int, reference: bool, profile: bool = False) ->
             qp.tau_prev[:] = tau_prev
             ref.put(k, qp.reference_problem(ctrl.cache))
             qp.tau_prev[:] = tau_now
-        sim.step(res.tau)
     fell = bool(sim.state().q[2] < 0.7 * robot.q_stand[2])
     sim.close()
     return {"tick": t_tick, **parts, "store": store, "ref": ref, "x": xs, "tau": taus, "solved": solved,
@@ -171,20 +170,12 @@ def bare_solves(store: Store, settings, x_tick: np.ndarray | None = None) -> dic
 
 def realtime_factor(robot, backend: str, ticks: int, **options) -> tuple[float, bool, int]:
     sim, ctrl = make_controller(robot, backend, **options)
-    com0 = ctrl.com.target.copy()
-    zeros = np.zeros(3)
     z0 = sim.state().q[2]
-    t0 = time.perf_counter()
-    for _ in range(ticks):
-        s = sim.measured_state()
-        ctrl.com.set_reference(com0, zeros, zeros)
-        res = ctrl.compute(s.q, s.v)
-        sim.step(res.tau)
-    wall = time.perf_counter() - t0
+    episode = run_episode(robot, sim, ctrl, HOLD, ticks * sim.control_dt)
     fell = bool(sim.state().q[2] < 0.7 * z0)
-    rtf = sim.time / wall
+    rtf = sim.time / episode.wall_s
     sim.close()
-    return rtf, fell, ctrl.qp.failures
+    return rtf, fell, ctrl.qp_failures
 
 
 def stats(x: np.ndarray) -> tuple[float, float]:

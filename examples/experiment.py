@@ -5,9 +5,9 @@
     python examples/experiment.py e5 --forces 25 50 100    # drag while stepping in place
     python examples/experiment.py e7 --jobs 2              # adaptation gain sweep, 2 runs at a time
 
-Each experiment is a list of runs of ``examples/walk.py`` (one per controller, per force,
-slope or gain), each a child process (harness.batch), written to ``DIR/<run>/``; this script adds what the experiment measures to
-``DIR/summary.json`` (``runs``: one entry per run with its plateau errors and metrics),
+Each experiment is a list of runs of ``examples/walk.py`` (harness.experiments: one per
+controller, per force, slope or gain), each a child process (harness.batch) written to
+``DIR/<run>/``; this script adds what the experiment measures to ``DIR/summary.json`` (``runs``: one entry per run with its plateau errors and metrics),
 ``DIR/timeseries.npz`` (velocity from foot placement per run) and ``DIR/plot.png``. The
 controller never knows the disturbance. ``fell`` is true if any run fell (H-LIP is expected
 to in some of them: that is the paper's point, reported, not hidden).

@@ -17,10 +17,9 @@ import numpy as np
 
 from harness.cli import (add_plant_arguments, finite_float, nonnegative_float, parser, plant_draw, plant_options,
                          positive_float, setup_logging)
+from harness.commands import PUSH_DIRECTIONS as DIRECTIONS
 from harness.recorder import TimeSeries
 from harness.results import RunGuard, WallClock, close_all, exit_status, finish, finish_early, release_folder, run_dir
-
-DIRECTIONS = {"x": (1, 0), "-x": (-1, 0), "y": (0, 1), "-y": (0, -1)}
 
 
 def plot(series: dict[str, np.ndarray], path: str) -> None:

@@ -27,6 +27,8 @@ MAX_YAW_RATE = 2.0  # rad/s: the largest yaw-rate command accepted
 YAW_ACCEL = 1.0  # rad/s^2: rate limit of the yaw-rate command
 DRAG_RAMP = 5.0  # s: a drag comes in over this time
 BIAS_RAMP = 5.0  # s: the E4 velocity bias comes in over this time
+#: horizontal push directions by name (a standing run's ``--push-direction``), (x, y) unit vectors
+PUSH_DIRECTIONS = {"x": (1, 0), "-x": (-1, 0), "y": (0, 1), "-y": (0, -1)}
 
 
 # ---------------------------------------------------------------------- parsing

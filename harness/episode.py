@@ -77,7 +77,8 @@ def contact_arrows(cache, contacts) -> dict:
         cache: the controller's :class:`wbc.KinematicsCache` of the tick (frame positions).
         contacts: ``backend.contacts()``.
     """
-    return {n: (cache.placement(cache.frame_id(n)).translation.copy(), c.force) for n, c in contacts.items() if c.active}
+    return {n: (cache.placement(cache.frame_id(n)).translation.copy(), c.force)
+            for n, c in contacts.items() if c.active}
 
 
 def default_record(controller) -> Callable[[TimeSeries, Tick], None]:
@@ -100,7 +101,8 @@ class Episode:
         disturbances: the pelvis force (applied now through ``backend.set_external_force``)
             and the velocity bias (given to the controller every tick).
         recorder: the time series each tick is added to (None: nothing recorded).
-        record: ``record(recorder, tick)`` (default: :func:`default_record` of the controller).
+        record: ``record(recorder, tick)`` after every tick (default with a recorder:
+            :func:`default_record` of the controller; without one: none).
         fall: when the robot has fallen (None: never judged).
         viewer: a :mod:`viz` viewer each tick is drawn in (None: none).
     """
@@ -111,7 +113,9 @@ class Episode:
         self.robot, self.backend, self.controller, self.command = robot, backend, controller, command
         self.disturbances = disturbances or Disturbances()
         self.recorder = recorder
-        self.record = record if record is not None or recorder is None else default_record(controller)
+        if record is None and recorder is not None:
+            record = default_record(controller)
+        self.record = record
         self.fall = fall
         self.viewer = viewer
         self.feet = robot.feet
@@ -198,7 +202,7 @@ class Episode:
                 if guard is not None:
                     guard.check()  # SIGINT/SIGTERM: stop here, between whole ticks
                 tick = self.tick()
-                if self.recorder is not None:
+                if self.record is not None:
                     self.record(self.recorder, tick)
                 if self.viewer is not None:
                     self.draw(tick)

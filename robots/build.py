@@ -67,30 +67,6 @@ def _mesh_paths(desc: RobotDescription) -> list[str]:
     return sorted({g.mesh for b in desc.bodies for g in (*b.visuals, *b.collisions) if g.kind == "mesh" and g.mesh})
 
 
-def solve_standing(model: pin.Model, desc: RobotDescription, free_joints: list[str], q0: np.ndarray,
-                   loops_residual, loops_jacobian) -> tuple[np.ndarray, float]:
-    """Standing pose: loops closed and every contact point on the floor (z = 0).
-
-    Moves the base height, the passive joints and ``free_joints``; everything else stays at q0.
-    """
-    data = model.createData()
-    free = [2] + [int(model.joints[model.getJointId(j)].idx_v) for j in free_joints]
-
-    def residual(q: np.ndarray) -> np.ndarray:
-        pin.framesForwardKinematics(model, data, q)
-        feet = [kinematics.frame_position(model, data, c.name)[2] for c in desc.contacts]
-        return np.concatenate([loops_residual(q), feet])
-
-    def jacobian(q: np.ndarray) -> np.ndarray:
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        feet = [pin.getFrameJacobian(model, data, model.getFrameId(c.name), pin.LOCAL_WORLD_ALIGNED)[2]
-                for c in desc.contacts]
-        return np.vstack([loops_jacobian(q), np.array(feet)])
-
-    return kinematics.solve_least_squares(model, q0, residual, free, jacobian)
-
-
 def build_model(desc: RobotDescription, sources: list[str], variant: Variant, stand_free_joints: list[str],
                 leg_patterns: tuple[str, ...] = (), key_extra: str = "") -> RobotModel:
     """Apply ``variant``, take its MJCF/URDF and standing pose from the cache (generating them
@@ -184,7 +160,7 @@ def _generate(desc: RobotDescription, paths: _EntryPaths, variant: Variant, stan
         q0[tmp.joint_q_index(name)] = angle
     free = [j for j in tmp.passive_joints if j not in tmp.spring_joints] + stand_free_joints
     q0, _ = tmp.close_loops(q0)
-    q, res = solve_standing(model, desc, free, q0, tmp.loop_residual, tmp.loop_jacobian)
+    q, res = kinematics.solve_standing(model, desc, free, q0, tmp.loop_residual, tmp.loop_jacobian)
     if res > 1e-7:
         raise RuntimeError(f"{desc.name}: standing pose not found (residual {res:.2e} m)")
     desc.keyframe = {j.name: float(q[tmp.joint_q_index(j.name)]) for j in desc.joints}

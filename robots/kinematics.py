@@ -1,12 +1,17 @@
-"""Closed-loop kinematics helpers on a Pinocchio model (setup time, not the 1 kHz path)."""
+"""Closed-loop kinematics helpers on a Pinocchio model (setup time, not the 1 kHz path): frame
+positions, Gauss-Newton on a residual, and the standing pose (loops closed, feet on the floor)."""
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
+
+if TYPE_CHECKING:
+    from .description import RobotDescription
 
 log = logging.getLogger(__name__)
 
@@ -65,3 +70,27 @@ def solve_least_squares(
         else:
             break
     return q, float(np.linalg.norm(r))
+
+
+def solve_standing(model: pin.Model, desc: RobotDescription, free_joints: list[str], q0: np.ndarray,
+                   loops_residual, loops_jacobian) -> tuple[np.ndarray, float]:
+    """Standing pose: loops closed and every contact point on the floor (z = 0).
+
+    Moves the base height, the passive joints and ``free_joints``; everything else stays at q0.
+    """
+    data = model.createData()
+    free = [2] + [int(model.joints[model.getJointId(j)].idx_v) for j in free_joints]
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, q)
+        feet = [frame_position(model, data, c.name)[2] for c in desc.contacts]
+        return np.concatenate([loops_residual(q), feet])
+
+    def jacobian(q: np.ndarray) -> np.ndarray:
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        feet = [pin.getFrameJacobian(model, data, model.getFrameId(c.name), pin.LOCAL_WORLD_ALIGNED)[2]
+                for c in desc.contacts]
+        return np.vstack([loops_jacobian(q), np.array(feet)])
+
+    return solve_least_squares(model, q0, residual, free, jacobian)

@@ -190,10 +190,9 @@ class RobotModel:
         Moves the base height, the passive joints other than springs, and the joints the
         standing pose is solved with (e.g. knees and ankles); keeps springs and the rest.
         """
-        from .build import solve_standing
-
         free = [j for j in self.passive_joints if j not in self.spring_joints] + self.stand_free_joints
-        q_out, res = solve_standing(self.model, self.description, free, q, self.loop_residual, self.loop_jacobian)
+        q_out, res = kinematics.solve_standing(self.model, self.description, free, q, self.loop_residual,
+                                               self.loop_jacobian)
         if res > 1e-6:
             raise RuntimeError(f"{self.name}: could not put the feet on the floor (residual {res:.2e} m)")
         return q_out

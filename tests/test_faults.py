@@ -125,8 +125,8 @@ def run_with_fault(target: str, calls: int, name: str, *args: str) -> subprocess
     failing after ``calls`` calls."""
     module, _, attr = target.partition(":")
     cls, _, meth = attr.rpartition(".")
-    return subprocess.run([sys.executable, "-c", INJECT, module, cls or "-", meth, str(calls), script_path(name), *args],
-                          capture_output=True, text=True, timeout=600)
+    cmd = [sys.executable, "-c", INJECT, module, cls or "-", meth, str(calls), script_path(name), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600)
 
 
 def test_exception_in_the_controller_leaves_error_results(tmp_path):
