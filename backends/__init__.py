@@ -11,6 +11,10 @@ A user's own plant file of the robot (MuJoCo MJCF) with a map TOML (``docs/user-
 
 Other engines: :func:`register` a factory, then :func:`make` accepts its name.
 
+Holds: the engines behind :class:`Backend`, their state in Pinocchio conventions, the
+disturbances and a plant's imperfections, user plant files and their maps. May import
+``robots``; never ``wbc``, ``planners``, ``viz`` or ``harness`` (an engine knows no controller).
+
 Disturbances of the paper: :meth:`Backend.set_external_force` (constant, callable or
 :func:`ramp`), ``slope=`` in :func:`make`, :meth:`Backend.set_velocity_bias`, and robot
 variants (``robots.load("cassie", payload_mass=10.0)``, ``leg_mass_scale=2.5``).

@@ -1,7 +1,9 @@
 """Step planning for bipedal walking: H-LIP stepping, adaptive step-to-step (S2S)
 learning (state and output tracking), gait timing and step trajectories.
 
-Pure numpy/scipy; imports nothing else of the project.
+Holds: H-LIP, the S2S models and their estimators, the stepping controllers and their
+safeguards, gait clock and impact-time estimate, Bezier step trajectories, paths and the
+pure-pursuit follower. Pure numpy/scipy; imports none of the other stepwise packages.
 """
 
 from .bezier import Bezier, TrajectoryPoint

@@ -9,6 +9,10 @@ Your own robot: a URDF (or MJCF) and a :class:`RobotSpec` naming the base, the f
 contact points, the actuated joints, loops and a standing-pose hint, given in Python
 (``robots.from_urdf(path, spec)``) or as a TOML file (``robots.load("spec.toml")``); see
 :mod:`robots.spec`. The G1, Bolt and Go2 are loaded that way.
+
+Holds: the descriptions (Cassie, G1, Bolt, Go2, spec files), their MJCF/URDF emitters and
+cache, variants and randomized plants, the Pinocchio model (:class:`RobotModel`) with its
+closed-loop kinematics and standing pose. Imports none of the other stepwise packages.
 """
 
 from __future__ import annotations

@@ -11,8 +11,9 @@ address to open (``meshcat: open http://127.0.0.1:7000/static/ (zmq tcp://127.0.
 or why there is no viewer (``meshcat: unavailable (...); running without the viewer``).
 Everything else goes to :mod:`logging`.
 
-``viz`` imports ``robots``' model objects, Pinocchio, meshcat and numpy; no other stepwise
-package imports ``viz``. meshcat itself is imported only by :func:`open_viewer`.
+``viz`` imports ``robots``' model objects, Pinocchio, meshcat and numpy (of stepwise's
+packages only ``robots``); the examples open a viewer and :mod:`harness.episode` draws each
+tick in it. meshcat itself is imported only by :func:`open_viewer`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,12 @@
 """Task-space-control QP (TSC-QP) on Pinocchio, solved with ProxQP.
 
 Reusable for any Pinocchio robot: the robot model supplies names and parameters.
+
+Holds: the QP (tasks, contacts, loop closures and rigid springs, solvers), the whole-body
+controller assembled from a robot model (:mod:`wbc.controller`), standing
+(:mod:`wbc.standing`) and walking with S2S foot placement (:mod:`wbc.walking`). May import
+``robots`` and ``planners``; never ``backends``, ``viz`` or ``harness`` (no engine, no robot
+name in here).
 """
 
 from .constraints import HolonomicConstraint, JointLock, LoopClosure
