@@ -32,11 +32,16 @@ class FitTolerance:
             measured model differences.
         angle: orientation of matched bodies, rad.
         com: centre of mass, m.
-        velocity: velocity mapping vs finite differences, m/s or rad/s (unit-size velocities).
+        velocity: velocity mapping vs finite differences, m/s or rad/s (unit-size velocities),
+            on the base and the measured joints.
+        velocity_estimated: the same on the estimated joints; below it, residuals above
+            ``velocity`` are model differences (the estimated joints are least-squares fits of
+            the controller's loops where the plant's loop geometry differs).
         axis: 1 - cos of the angle between a mapped joint's axis in the plant and in the model.
         mass_rel: |plant mass - model mass| / model mass.
         actuation: joint torque error per unit of commanded torque.
-        loop: controller loop residual of the estimated passive joints, m.
+        loop: controller loop residual of the estimated passive joints, m (residuals above
+            10 um and below it are model differences: the plant's loop geometry is not the model's).
         reset_loop: the plant's own loop residual after a reset, m.
         normal_force_rel: |standing sum Fn - m g| / m g after settling.
         contact_load: fraction of the standing load carried by the mapped contact geoms.
@@ -47,10 +52,11 @@ class FitTolerance:
     angle: float = 0.02
     com: float = 2e-3
     velocity: float = 1e-3
+    velocity_estimated: float = 0.1
     axis: float = 1e-4
     mass_rel: float = 0.02
     actuation: float = 1e-6
-    loop: float = 1e-5
+    loop: float = 2e-3
     reset_loop: float = 1e-6
     normal_force_rel: float = 0.05
     contact_load: float = 0.9
@@ -63,6 +69,8 @@ def tolerance_of(plant_map, defaults: FitTolerance | None = None) -> FitToleranc
 
 #: contact-point offsets above this are listed as model differences (m)
 _REPORTED_OFFSET = 1e-4
+#: loop residuals of the estimated joints above this are listed as model differences (m)
+_REPORTED_LOOP = 1e-5
 
 
 @dataclass
@@ -79,7 +87,9 @@ class FitReport:
         contact_by_point: that distance for each contact point, m (nan: not measured).
         stand_clearance: lowest point of the mapped contact geoms at the standing pose, m (0 expected).
         com: COM residual, m.
-        velocity: (worst coordinate, residual) of the velocity mapping vs finite differences.
+        velocity: (worst coordinate, residual) of the velocity mapping vs finite differences,
+            over the base and the measured joints.
+        velocity_estimated: the same over the estimated joints.
         axis: (worst joint, 1 - cos) of the joint-axis agreement at the standing pose.
         actuation: (worst actuated joint, residual per unit torque).
         loop: largest loop residual of the estimated passive joints, m.
@@ -105,6 +115,7 @@ class FitReport:
     stand_clearance: float = 0.0
     com: float = 0.0
     velocity: tuple[str, float] = ("", 0.0)
+    velocity_estimated: tuple[str, float] = ("", 0.0)
     axis: tuple[str, float] = ("", 0.0)
     actuation: tuple[str, float] = ("", 0.0)
     loop: float = 0.0
@@ -136,8 +147,9 @@ class FitReport:
             f"{self.fk_angle[1]:.2e} rad ({self.fk_angle[0] or '-'})",
             f"  contact points: surface {self.contact_surface[1]:.2e} m ({self.contact_surface[0]}), "
             f"standing clearance {self.stand_clearance:+.2e} m",
-            f"  COM {self.com:.2e} m; velocity map {self.velocity[1]:.2e} ({self.velocity[0]}); loops of the "
-            f"estimated joints {self.loop:.2e} m; plant loops at reset {self.reset_loop:.2e} m",
+            f"  COM {self.com:.2e} m; velocity map {self.velocity[1]:.2e} ({self.velocity[0] or '-'}), estimated "
+            f"joints {self.velocity_estimated[1]:.2e} ({self.velocity_estimated[0] or '-'}); loops of the estimated "
+            f"joints {self.loop:.2e} m; plant loops at reset {self.reset_loop:.2e} m",
             f"  joint axes 1-cos {self.axis[1]:.2e} ({self.axis[0]}); actuation {self.actuation[1]:.2e} per N m "
             f"({self.actuation[0]})",
             f"  mass plant {self.mass_plant:.3f} kg / model {self.mass_model:.3f} kg",
@@ -229,8 +241,10 @@ def _compare_kinematics(robot, backend: FitProbe, q: np.ndarray, data, matched: 
     rep.configurations += 1
 
 
-def _velocity_residual(robot, backend: FitProbe, q: np.ndarray, rng: np.random.Generator) -> tuple[str, float]:
-    """Velocity map vs finite differences of the position map at q with a random v."""
+def _velocity_residual(robot, backend: FitProbe, q: np.ndarray,
+                       rng: np.random.Generator) -> tuple[tuple[str, float], tuple[str, float]]:
+    """Velocity map vs finite differences of the position map at q with a random v: the worst
+    (name, residual) over the base and measured joints, and over the estimated joints."""
     import pinocchio as pin
 
     v = rng.normal(0.0, 1.0, backend.nv)
@@ -246,10 +260,18 @@ def _velocity_residual(robot, backend: FitProbe, q: np.ndarray, rng: np.random.G
     q1 = backend.probe_advance(h)
     fd = pin.difference(robot.model, s0.q, q1) / h
     err = np.abs(fd - s0.v)
-    k = int(np.argmax(err))
     names = ["base vx", "base vy", "base vz", "base wx", "base wy", "base wz"]
     names += [robot.model.names[jid] for jid in range(2, robot.model.njoints)]
-    return names[k] if k < len(names) else f"v[{k}]", float(err[k])
+    estimated = np.isin(np.arange(err.size), est.iv)
+    out = []
+    for sel in (~estimated, estimated):
+        idx = np.flatnonzero(sel)
+        if not idx.size:
+            out.append(("", 0.0))
+            continue
+        k = int(idx[np.argmax(err[idx])])
+        out.append((names[k] if k < len(names) else f"v[{k}]", float(err[k])))
+    return out[0], out[1]
 
 
 def check_fit(robot, backend: FitProbe, tolerance: FitTolerance | None = None, n_random: int = 3,
@@ -301,12 +323,10 @@ def check_fit(robot, backend: FitProbe, tolerance: FitTolerance | None = None, n
     rep.stand_clearance = 0.0 if clearance is None else clearance
 
     # velocity map
-    worst = ("", 0.0)
     for q in configs[:2]:
-        name, err = _velocity_residual(robot, backend, q, rng)
-        if err > worst[1]:
-            worst = (name, err)
-    rep.velocity = worst
+        measured, estimated = _velocity_residual(robot, backend, q, rng)
+        rep.velocity = max(rep.velocity, measured, key=lambda x: x[1])
+        rep.velocity_estimated = max(rep.velocity_estimated, estimated, key=lambda x: x[1])
 
     # actuation: torque on each mapped joint per unit controller torque
     backend.reset()
@@ -390,9 +410,18 @@ def _verdict(backend: FitProbe, rep: FitReport, tol: FitTolerance) -> None:
     fail(rep.fk_angle[1] / tol.angle, f"orientation residual of {rep.fk_angle[0]!r}: {rep.fk_angle[1]:.3g} rad")
     fail(rep.com / tol.com, f"COM residual {rep.com:.3g} m")
     fail(rep.velocity[1] / tol.velocity, f"velocity map residual {rep.velocity[1]:.3g} on {rep.velocity[0]}")
+    name, e = rep.velocity_estimated
+    fail(e / tol.velocity_estimated, f"velocity map residual {e:.3g} on the estimated joint {name!r} (> "
+                                     f"velocity_estimated {tol.velocity_estimated:g})")
+    if tol.velocity < e <= tol.velocity_estimated:
+        rep.model_differences.append(f"velocity of the estimated joint {name!r} differs from its position's rate "
+                                     f"by {e:.3g} (the controller's loops do not close exactly on the plant)")
     fail(rep.actuation[1] / tol.actuation, f"actuation of {rep.actuation[0]!r}: {rep.actuation[1]:.3g} N m per N m "
                                            f"commanded (check the actuator gear in the map)")
     fail(rep.loop / tol.loop, f"loop residual of the estimated joints {rep.loop:.3g} m (loop topology differs?)")
+    if _REPORTED_LOOP < rep.loop <= tol.loop:
+        rep.model_differences.append(f"the controller's loops close to {1e3 * rep.loop:.2f} mm with the plant's "
+                                     f"measured joints (its loop geometry differs)")
     fail(rep.reset_loop / tol.reset_loop, f"the plant's own loops stay open by {rep.reset_loop:.3g} m at reset")
     dm = abs(rep.mass_plant - rep.mass_model) / rep.mass_model
     fail(dm / tol.mass_rel, f"plant mass {rep.mass_plant:.3f} kg vs model {rep.mass_model:.3f} kg")

@@ -116,13 +116,12 @@ def write_pattern_plant(robot, folder, pattern: Pattern, tag: str) -> str:
 
 
 def identity_map(robot, pattern: Pattern, check: dict | None = None, skip_rods: bool = True,
-                 estimate_passive: bool = False) -> str:
-    """The map TOML of a patterned plant: every joint by its own name (``estimate_passive``: only
-    actuated and spring joints, the rest estimated), contacts by body or by the named spheres,
-    a ``[check]`` table with ``check`` and, with re-hung rods, ``skip_bodies``."""
+                 unmapped: tuple[str, ...] = ()) -> str:
+    """The map TOML of a patterned plant: every joint by its own name but ``unmapped`` (the
+    controller estimates those), contacts by body or by the named spheres, a ``[check]`` table
+    with ``check`` and, with re-hung rods, ``skip_bodies``."""
     joints = [robot.model.names[j] for j in range(2, robot.model.njoints)]
-    if estimate_passive:
-        joints = robot.actuated_joints + robot.spring_joints
+    joints = [j for j in joints if j not in unmapped]
     lines = ['base_body = "pelvis"', 'floor = ["floor"]', "", "[joints]"]
     lines += [f'"{j}" = "{j}"' for j in joints]
     lines += ["", "[actuators]"]

@@ -167,6 +167,22 @@ def test_reset_closes_the_plants_own_loops(cassie, independent, caplog):
     sim.reset()
 
 
+def test_a_loop_geometry_difference_is_reported_not_refused(cassie, folder):
+    """Achilles joints estimated, the rest measured, the plant's rods 1 mm longer: the controller's
+    loops cannot close exactly on the plant's measured joints (a model difference below `loop`)."""
+    achilles = tuple(j for j in cassie.passive_joints if "achilles" in j)
+    pattern = Pattern(rod_longer=0.001)
+    xml, toml = plant_files(cassie, folder, pattern, "rods-longer", unmapped=achilles)
+    with backends.make("mujoco", cassie, plant=xml, plant_map=toml) as sim:
+        rep = sim.fit_report
+        assert rep.ok, rep.problems
+        assert 2e-4 < rep.loop < 2e-3 and rep.reset_loop <= 1e-6
+        assert any("controller's loops close to" in d for d in rep.model_differences), rep.model_differences
+    xml, toml = plant_files(cassie, folder, pattern, "rods-longer-strict", unmapped=achilles, check={"loop": 1e-4})
+    with pytest.raises(ValueError, match=r"loop residual of the estimated joints"):
+        backends.make("mujoco", cassie, plant=xml, plant_map=toml)
+
+
 # ---------------------------------------------------------------- the command line
 def run_example(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
