@@ -4,9 +4,11 @@ What it holds (one small module each): the command line shared by the examples
 (:mod:`harness.cli`), the result folder, its lock, signals and atomic files
 (:mod:`harness.results`), the time-series recorder (:mod:`harness.recorder`), command
 sources and disturbances (:mod:`harness.commands`), per-robot gaits (:mod:`harness.gaits`),
-fall criteria (:mod:`harness.falls`), metrics (:mod:`harness.metrics`), the episode loop
-(:mod:`harness.episode`), the walk plot (:mod:`harness.plots`) and the batch runner, local
-pool or Ray (:mod:`harness.batch`).
+fall criteria (:mod:`harness.falls`), walk metrics (:mod:`harness.metrics`) and quality
+figures (:mod:`harness.quality`), the episode loop (:mod:`harness.episode`), the walk plot
+(:mod:`harness.plots`), the batch runner, local processes or Ray (:mod:`harness.batch`), the
+paper's E2-E7 run lists (:mod:`harness.experiments`) and the sweep report
+(:mod:`harness.sweeps`).
 
 May import: ``robots``, ``planners``, ``wbc``, ``backends``, ``viz`` (never ``examples``).
 The modules the examples need before their command line is checked (``cli``, ``results``,
