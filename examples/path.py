@@ -127,6 +127,7 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
     from harness.episode import Episode
     from harness.falls import walking_falls
     from harness.metrics import heading_summary, mean_step_duration
+    from harness.quality import quality_from_series
     from wbc.walking import WalkingController
 
     series = TimeSeries()
@@ -174,7 +175,8 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
         "estimator_refusals": report["estimator_refusals"],
         **path_summary(command, series.arrays()),
         **heading_summary(steps, episode.last.telemetry.base_heading_cmd if episode.last else 0.0),
-        # (the walking-quality figures of harness.quality go here)
+        "quality": quality_from_series(series.arrays(), z0=cfg.z0, t_ssp=cfg.t_ssp, qp_failures=report["qp_failures"],
+                                       torque_limit=nominal.torque_limit),
     }
     if command.path is not None and series.rows("t"):
         summary["waypoints"] = command.path.points.tolist()

@@ -105,6 +105,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
     from harness.falls import walking_falls
     from harness.metrics import heading_summary, mean_step_duration, plateau_velocities
     from harness.plots import walk_plot, walk_title
+    from harness.quality import quality_from_series
     from wbc.walking import WalkingController
 
     t_walk = cfg.settle_time + cfg.launch_time  # the command starts after settling and the launch
@@ -164,12 +165,15 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
         "estimator_refusals": report["estimator_refusals"],
         "plateaus": plateaus_measured,
         **heading_summary(steps, episode.last.telemetry.base_heading_cmd if episode.last else 0.0),
-        # (the walking-quality figures of harness.quality go here)
+        # how well the whole-body layer held the gait (t >= 3 s, the plant's own COM and pelvis)
+        "quality": quality_from_series(series.arrays(), z0=cfg.z0, t_ssp=cfg.t_ssp, qp_failures=report["qp_failures"],
+                                       torque_limit=nominal.torque_limit),
     }
     title = walk_title(args.robot, args.controller, args.backend, payload=args.payload, drag=args.drag,
                        push=args.push, slope=args.slope, velocity_bias=args.velocity_bias, leg_scale=args.leg_scale,
                        plant_label=None if draw is None else draw.label, plant_file=args.plant)
-    meta = {"title": title, "plateaus": plateaus_measured, "fell_at": sim_time if episode.fell else None}
+    meta = {"title": title, "plateaus": plateaus_measured, "fell_at": sim_time if episode.fell else None,
+            "z0": cfg.z0, "quality": summary["quality"]}
     summary = finish(out, summary, series, lambda s, png: walk_plot(s, png, meta))
     for pl in plateaus_measured:
         yaw = f" yaw rate {pl['yaw_rate']:.3f} rad/s" if pl.get("yaw_rate") is not None and pl["commanded_yaw_rate"] else ""

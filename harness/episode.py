@@ -41,10 +41,11 @@ class Tick:
         control_s, step_s: wall time of the controller's update and of the engine's step, s.
         state: the true state after the step (read from the engine on first access).
         contacts: the engine's contacts after the step (read on first access).
+        plant_com: (3,) the plant's own COM after the step, from the engine (read on first access).
     """
 
     __slots__ = ("t", "measured", "command", "foot_force", "output", "control_s", "step_s", "_backend",
-                 "_state", "_contacts")
+                 "_state", "_contacts", "_plant_com")
 
     def __init__(self, backend, measured, command, foot_force, output, control_s: float, step_s: float,
                  contacts=None) -> None:
@@ -52,6 +53,7 @@ class Tick:
         self.measured, self.command, self.foot_force, self.output = measured, command, foot_force, output
         self.control_s, self.step_s = control_s, step_s
         self._backend, self._state, self._contacts = backend, None, contacts
+        self._plant_com = None
 
     @property
     def telemetry(self):
@@ -62,6 +64,12 @@ class Tick:
         if self._state is None:
             self._state = self._backend.state()
         return self._state
+
+    @property
+    def plant_com(self):
+        if self._plant_com is None:
+            self._plant_com = self._backend.com()
+        return self._plant_com
 
     @property
     def contacts(self) -> dict:

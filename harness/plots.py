@@ -3,7 +3,9 @@
 :func:`walk_plot` draws a walk's recorded columns (``t``, ``v_cmd``, ``q``, ``com`` per tick;
 ``step_t``, ``step_foothold``, ``step_u_cmd``, ``step_u_actual``, ``step_theta_*`` per step):
 commanded and actual velocity (and yaw rate when turning), commanded and actual steps, the
-learned S2S models relative to where they started, and the COM height.
+learned S2S models relative to where they started, the COM height (the controller's estimate,
+and the plant's above the stance sole against z0) and the pelvis roll and pitch, with the run's
+quality figures (``meta["quality"]``) written on the last two panels.
 """
 
 from __future__ import annotations
@@ -36,11 +38,11 @@ def walk_title(robot: str, controller: str, backend: str, *, payload: float = 0.
 def walk_plot(series: dict[str, np.ndarray], path: str, meta: dict | None = None) -> None:
     """The run's figure, written to ``path``. ``meta`` (optional): ``title``, ``plateaus``
     (summary entries: their measurement windows are shaded with the error written on them) and
-    ``fell_at`` (s)."""
+    ``fell_at`` (s), ``z0`` (m) and ``quality`` (:func:`harness.quality.walking_quality`)."""
     import matplotlib.pyplot as plt
 
     meta = meta or {}
-    fig, ax = plt.subplots(6, 1, figsize=(10, 16), sharex=True)
+    fig, ax = plt.subplots(7, 1, figsize=(10, 18), sharex=True)
     t = series.get("t", np.zeros(0))
     if len(t):
         ax[0].plot(t, series["v_cmd"][:, 0], "k--", label="commanded vx")
@@ -90,9 +92,30 @@ def walk_plot(series: dict[str, np.ndarray], path: str, meta: dict | None = None
     ax[3].set_ylabel("lateral S2S A, B\n(% of initial)")
     ax[4].set_ylabel("S2S offsets C\n(change: m, m/s)")
     if len(t):
-        ax[5].plot(t, series["com"][:, 2], label="COM height")
+        ax[5].plot(t, series["com"][:, 2], lw=0.8, label="COM height (controller's model)")
+        if "plant_com" in series and "stance_sole" in series:
+            ax[5].plot(t, series["plant_com"][:, 2] - series["stance_sole"][:, 2], lw=0.8,
+                       label="plant COM above the stance sole")
+        if meta.get("z0") is not None:
+            ax[5].axhline(meta["z0"], color="k", ls="--", lw=0.8, label="z0")
+        from robots.spatial import base_roll_pitch
+
+        roll, pitch = base_roll_pitch(series["q"])
+        ax[6].plot(t, np.degrees(roll), lw=0.8, label="pelvis roll")
+        ax[6].plot(t, np.degrees(pitch), lw=0.8, label="pelvis pitch")
+    quality = meta.get("quality") or {}
+    if quality.get("com_height_error_rms_m") is not None:  # the run's quality figures, written on the panels
+        ax[5].text(0.01, 0.03, "t >= 3 s: height error RMS {:.1f} cm, max {:.1f} cm; std {:.1f} cm".format(
+            100 * quality["com_height_error_rms_m"], 100 * quality["com_height_error_max_m"],
+            100 * quality["com_height_std_m"]), transform=ax[5].transAxes, fontsize=8)
+        ax[6].text(0.01, 0.03, "t >= 3 s: roll max {:.1f} deg, pitch max {:.1f} deg; landing error median {:.1f} cm, "
+                   "touchdown at {:.2f} T".format(quality["pelvis_roll_max_deg"], quality["pelvis_pitch_max_deg"],
+                                                  100 * (quality["landing_error_median_m"] or 0.0),
+                                                  quality["touchdown_ratio_median"] or 0.0),
+                   transform=ax[6].transAxes, fontsize=8)
     ax[5].set_ylabel("COM height (m)")
-    ax[5].set_xlabel("time (s)")
+    ax[6].set_ylabel("pelvis attitude (deg)")
+    ax[6].set_xlabel("time (s)")
     if meta.get("title"):
         ax[0].set_title(meta["title"], fontsize=10)
     for a in ax:

@@ -175,3 +175,13 @@ def quality_from_series(series: Mapping[str, np.ndarray], *, z0: float, t_ssp: f
         swing_ref=series["swing_ref"], target_foothold=series["target_foothold"],
         step_t=series.get("step_t", np.zeros(0)), step_foothold=series.get("step_foothold", np.zeros((0, 3))),
         tau=series.get("tau"), torque_limit=torque_limit, z0=z0, t_ssp=t_ssp, qp_failures=qp_failures, t_from=t_from)
+
+
+def quality_median(qualities: list[Mapping | None]) -> dict[str, float | None]:
+    """Per key, the median over runs of their quality figures (runs without the key, or with
+    None there, left out; None where no run has it): a batch group's ``quality_median``."""
+    out: dict[str, float | None] = {}
+    for key in QUALITY_KEYS:
+        values = [float(q[key]) for q in qualities if q and q.get(key) is not None]
+        out[key] = float(np.median(values)) if values else None
+    return out

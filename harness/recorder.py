@@ -82,7 +82,8 @@ def record_walking(series: TimeSeries, tick) -> None:
     ``step_x_sagittal``, ``step_x_lateral``, ``step_theta_sagittal``, ``step_theta_lateral``.
     """
     tel = tick.telemetry
-    series.add(t=tick.t, q=tick.state.q, com=tel.com, v_cmd=tick.command, base_heading_cmd=tel.base_heading_cmd,
+    series.add(t=tick.t, q=tick.state.q, com=tel.com, plant_com=tick.plant_com, v_cmd=tick.command,
+               base_heading_cmd=tel.base_heading_cmd,
                u_cmd=tel.u_cmd, solved=tel.solved, x_sagittal=tel.x_sagittal, x_lateral=tel.x_lateral,
                swing_ref=tel.swing_ref, target_foothold=tel.swing_target, predicted_state=tel.predicted_state,
                stance=STANCE_CODES[tel.stance.value], stance_sole=tel.stance_sole, swing_foot=tel.swing_foot,

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from .cli import CONTROLLERS
+from .quality import quality_median
 
 ERROR_TARGET = 0.05  # m/s
 
@@ -86,6 +87,8 @@ def report(records: list[dict], worst: int = 5) -> list[dict]:
             "error_target_m_per_s": ERROR_TARGET,
             "fell_where_hlip_did_not": worse,
             "qp_failures": int(sum(r.get("qp_failures") or 0 for r in valid)),
+            # the whole-body layer's quality, median over the runs that did not fall
+            "quality_median": quality_median([r.get("quality") for r in valid if not r.get("fell")]),
             "worst": [{"plant": r["labels"]["plant"], "fell": bool(r.get("fell")), "sim_time_s": r.get("sim_time_s"),
                        "worst_plateau_error": worst_plateau_error(r), "replay": r["command"]} for r in ranked[:worst]],
             "failed_runs": [{"plant": r["labels"]["plant"], "status": r.get("status"), "message": r.get("message"),

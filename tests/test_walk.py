@@ -6,6 +6,7 @@ from example_runs import run_example, run_script
 
 import robots
 from harness.commands import VelocityProfile, parse_profile
+from harness.quality import QUALITY_KEYS
 from wbc.walking import WalkingConfig, WalkingController
 
 
@@ -25,6 +26,10 @@ def test_short_walk_tracks_velocity_mujoco(tmp_path):
     assert summary["steps"] > 30
     err = plateau_error(summary)
     assert err[0] < 0.1 and err[1] < 0.1, summary["plateaus"]
+    quality = summary["quality"]
+    assert set(quality) == set(QUALITY_KEYS)
+    assert all(quality[k] is not None for k in QUALITY_KEYS), quality
+    assert 0.0 <= quality["torque_saturation_share"] <= 1.0 and quality["qp_failures"] == summary["qp_failures"]
 
 
 @pytest.mark.slow
