@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robots.spatial import matrix_to_quat_wxyz
+from robots.spatial import matrix_to_quat_wxyz, quat_to_matrix
 
 from . import disturbances
 from .disturbances import ForceProfile, as_vector3
@@ -166,16 +166,6 @@ class FloorContact:
 
 
 # ------------------------------------------------------------------ rotations (x y z w)
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation of a unit quaternion ``[x y z w]`` (4,)."""
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def matrix_to_quat(r: np.ndarray, hemisphere: np.ndarray | None = None) -> np.ndarray:
     """Unit quaternion ``[x y z w]`` (4,) of a rotation (3, 3); on the side of ``hemisphere`` (4,) if given."""
     w, x, y, z = matrix_to_quat_wxyz(r)
@@ -335,6 +325,20 @@ class Backend(ABC):
         self._check_open()
         q, v = self._engine_state()
         return State(self.time, q, v)
+
+    def set_sensor_noise(self, q_std: float, v_std: float, seed: int) -> None:
+        """White Gaussian noise on what :meth:`measured_state` reports: std ``q_std`` on every
+        coordinate of q (rad, m; the quaternion kept unit) and ``v_std`` on v (rad/s, m/s),
+        drawn from ``seed`` (the stream restarts at every :meth:`reset`). Replaces a randomized
+        plant's own levels; (0, 0) switches the noise off."""
+        for name, value in (("q_std", q_std), ("v_std", v_std)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"set_sensor_noise: {name} must be a finite number >= 0, got {value!r}")
+        if not 0 <= int(seed) < 2**32:
+            raise ValueError(f"set_sensor_noise: seed must be in [0, 2**32), got {seed!r}")
+        self._q_noise, self._v_noise = float(q_std), float(v_std)
+        self._noise_seed = [int(seed), 1002]
+        self._noise_rng = np.random.default_rng(self._noise_seed)
 
     def com(self) -> np.ndarray:
         """(3,) the plant's centre of mass in the world (m), from the simulated model itself

@@ -102,9 +102,13 @@ class MujocoBackend(Backend):
         """(3,) the simulated model's centre of mass (m): MuJoCo's own, over the bodies under
         the robot's base, at the current state (see :meth:`Backend.com`)."""
         self._check_open()
-        mujoco.mj_kinematics(self.model, self.data)  # derived quantities only: the next step recomputes them
-        mujoco.mj_comPos(self.model, self.data)
-        return self.data.subtree_com[self._root_id].copy()
+        if self._com_data is None:  # a scratch MjData: the simulated one is never touched
+            self._com_data = mujoco.MjData(self.model)
+        scratch = self._com_data
+        scratch.qpos[:] = self.data.qpos
+        mujoco.mj_kinematics(self.model, scratch)
+        mujoco.mj_comPos(self.model, scratch)
+        return scratch.subtree_com[self._root_id].copy()
 
     # ------------------------------------------------------------------ hooks
     def _engine_reset(self, q: np.ndarray, v: np.ndarray) -> None:

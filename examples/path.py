@@ -124,12 +124,14 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
     """Load the models, follow the path, write the results (whatever stops the walk)."""
     import backends
     import robots
+    from harness import seeds
     from harness.episode import Episode
     from harness.falls import walking_falls
     from harness.metrics import heading_summary, mean_step_duration
     from harness.quality import quality_from_series
     from wbc.walking import WalkingController
 
+    run_seed = seeds.draw(args.seed)  # None for --seed 0, the nominal run
     series = TimeSeries()
     sim = viewer = episode = walker = None
     clock = WallClock()
@@ -139,7 +141,8 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
         nominal = robots.load(args.robot)  # the controller's model
         sim = backends.make(args.backend, plant, **user_plant)
         walker = WalkingController(nominal, cfg)
-        sim.reset(walker.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
+        # springs loaded as at rest; --seed N > 0: a launch velocity and sensor noise drawn from N
+        seeds.reset(sim, walker.equilibrium_configuration(plant.q_stand), run_seed)
         if args.viz:
             import viz
 
@@ -170,6 +173,7 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
         "slope_rad": 0.0, "drag": None, "push": None, "velocity_bias": 0.0,
         "plant": None if draw is None else draw.to_dict(), "plant_file": args.plant, "plant_map": args.plant_map,
         "plant_mass_kg": plant.total_mass if not user_plant else None,
+        "seed": args.seed, "seed_perturbation": None if run_seed is None else run_seed.to_dict(),
         "safeguards": "on", "learning": report["learning"],
         "steps": report["steps"], "estimator_updates": report["estimator_updates"],
         "estimator_refusals": report["estimator_refusals"],

@@ -100,6 +100,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
     """Load the models, walk, write the results (whatever stops the walk)."""
     import backends
     import robots
+    from harness import seeds
     from harness.commands import Disturbances, VelocityBiasRamp, VelocityProfile, pelvis_force
     from harness.episode import Episode
     from harness.falls import walking_falls
@@ -110,6 +111,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
 
     t_walk = cfg.settle_time + cfg.launch_time  # the command starts after settling and the launch
     profile = VelocityProfile(plateaus, t_walk, args.accel)
+    run_seed = seeds.draw(args.seed)  # None for --seed 0, the nominal run
     series = TimeSeries()
     sim = viewer = episode = walker = None
     plant_reset_residual = None  # a user plant's own loop residual after the reset, m
@@ -122,7 +124,8 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
         nominal = robots.load(args.robot)
         sim = backends.make(args.backend, plant, slope=args.slope, **user_plant)
         walker = WalkingController(nominal, cfg)
-        sim.reset(walker.equilibrium_configuration(plant.q_stand))  # springs loaded as at rest
+        # springs loaded as at rest; --seed N > 0: a launch velocity and sensor noise drawn from N
+        seeds.reset(sim, walker.equilibrium_configuration(plant.q_stand), run_seed)
         plant_reset_residual = getattr(sim, "reset_loop_residual", None)
         if args.viz:
             import viz
@@ -159,6 +162,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
         "velocity_bias": args.velocity_bias,
         "plant": None if draw is None else draw.to_dict(), "plant_file": args.plant, "plant_map": args.plant_map,
         "plant_mass_kg": plant.total_mass if not user_plant else None,
+        "seed": args.seed, "seed_perturbation": None if run_seed is None else run_seed.to_dict(),
         "plant_reset_loop_residual_m": plant_reset_residual,
         "safeguards": args.safeguards, "learning": report["learning"],
         "steps": report["steps"], "estimator_updates": report["estimator_updates"],

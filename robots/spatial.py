@@ -95,3 +95,13 @@ def base_roll_pitch(q: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | flo
     if np.ndim(roll) == 0:
         return float(roll), float(pitch)
     return roll, pitch
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation of a unit quaternion ``[x y z w]`` (4,) (Pinocchio's order)."""
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
