@@ -222,7 +222,8 @@ class RayPool:
         except BaseException:
             for ref in pending:
                 ray.cancel(ref)  # a KeyboardInterrupt in the task: it stops its child, which writes its folder
-            ray.wait(pending, num_returns=len(pending), timeout=120) if pending else None
+            if pending:
+                ray.wait(pending, num_returns=len(pending), timeout=120)
             raise
 
     def close(self) -> None:
