@@ -11,6 +11,11 @@ controller, per force, slope or gain), each a child process (harness.batch) writ
 ``DIR/timeseries.npz`` (velocity from foot placement per run) and ``DIR/plot.png``. The
 controller never knows the disturbance. ``fell`` is true if any run fell (H-LIP is expected
 to in some of them: that is the paper's point, reported, not hidden).
+
+``DIR/batch.json`` records the run-shaping options: the same command again into ``DIR``
+(after a stop, a crash or a SIGKILL) keeps the runs that finished and runs the others;
+other options are refused, naming them (``--overwrite`` starts afresh); more controllers
+extend the experiment.
 """
 
 from __future__ import annotations
@@ -18,15 +23,16 @@ from __future__ import annotations
 import os
 import sys
 
-import numpy as np
-
-from harness.batch import LocalPool, RunSpec
 from harness.cli import (CONTROLLERS, add_plant_arguments, nonnegative_float, parser, plant_draw, plant_options,
                          positive_float, positive_int, setup_logging)
-from harness.experiments import EXPERIMENTS, e4_fixed_point, experiment_runs, run_metrics
-from harness.metrics import foot_placement_velocity
-from harness.recorder import TimeSeries
-from harness.results import RunGuard, WallClock, exit_status, finish, read_summary, run_dir
+
+import numpy as np  # noqa: E402
+
+from harness.batch import LocalPool, RunSpec, code_version, file_digest, finished_summary, open_batch  # noqa: E402
+from harness.experiments import EXPERIMENTS, e4_fixed_point, experiment_runs, run_metrics  # noqa: E402
+from harness.metrics import foot_placement_velocity  # noqa: E402
+from harness.recorder import TimeSeries  # noqa: E402
+from harness.results import RunGuard, WallClock, exit_status, finish, read_summary  # noqa: E402
 
 WALK = os.path.join(os.path.dirname(os.path.abspath(__file__)), "walk.py")
 
@@ -73,7 +79,8 @@ def main(argv: list[str] | None = None) -> dict:
     if not runs:
         p.error(f"{args.experiment} has no runs for --controllers {' '.join(args.controllers)}")
     setup_logging()
-    out = run_dir(args)
+    out = open_batch(args, "experiment", run_options(args), extent={"controllers": list(args.controllers)},
+                     owned=[r.label for r in runs], extra=())
     common = ["--robot", args.robot, "--backend", args.backend, "--seed", str(args.seed)]
     if args.plant_seed is not None:
         common += ["--plant-seed", str(args.plant_seed), "--plant-factors", args.plant_factors,
@@ -84,16 +91,24 @@ def main(argv: list[str] | None = None) -> dict:
         common += ["--duration", str(args.duration)]
     if args.viz:
         common += ["--viz", args.viz]
+    # (overwrite: a run folder left unfinished by a stopped or killed experiment is run again)
     specs = {r.label: RunSpec("walk", (*common, "--controller", r.controller, *r.args), os.path.join(out, r.label),
-                              labels={"label": r.label}, script=WALK, overwrite=args.overwrite) for r in runs}
+                              labels={"label": r.label}, script=WALK, overwrite=True) for r in runs}
     clock = WallClock()
     results: dict[str, dict] = {}
+    for r in runs:  # resuming: runs finished before are kept
+        done = finished_summary(specs[r.label].out)
+        if done is not None:
+            results[r.label] = {**done, "labels": {"label": r.label}}
+    if results:
+        print(f"resuming: {len(results)} of {len(runs)} runs already finished", flush=True)
     with RunGuard() as guard:
         guard.check()  # a signal since the folder was taken
         # waiting on the runs (child processes): a signal stops them at once, each writes its folder
         at_a_time = f", {args.jobs} at a time" if args.jobs > 1 else ""
         guard.running(f"running {len(runs)} runs of {args.experiment}{at_a_time} -> {out}", defer=False)
-        for rec in LocalPool(args.jobs, capture=False).run([specs[r.label] for r in runs]):
+        todo = [specs[r.label] for r in runs if r.label not in results]
+        for rec in LocalPool(args.jobs, capture=False).run(todo):
             results[rec["labels"]["label"]] = rec
             if rec.get("status") == "interrupted":  # the run took the signal: stop the experiment too
                 raise KeyboardInterrupt(rec.get("message") or "interrupted")
@@ -147,6 +162,23 @@ def main(argv: list[str] | None = None) -> dict:
         drift = " ".join(f"drift {k} {v:.3f}" for k, v in e.get("drift_m_per_s", {}).items()) if args.experiment == "e5" else ""
         print(f"  {e['label']:28s} {e['status']:11s} fell={str(e['fell']):5s} errors {errs}  {drift}")
     return summary
+
+
+def run_options(args) -> dict:
+    """The run-shaping options of this experiment (its manifest): a resume must repeat them."""
+    def digest(path):
+        return None if path is None else {"name": os.path.basename(path), "sha256": file_digest(path)}
+
+    options = {"experiment": args.experiment, "robot": args.robot, "backend": args.backend,
+               "duration": args.duration or None, "seed": args.seed, "plant_seed": args.plant_seed,
+               "plant_factors": args.plant_factors if args.plant_seed is not None else None,
+               "plant_scale": args.plant_scale if args.plant_seed is not None else None,
+               "plant_file": digest(args.plant), "plant_map": digest(args.plant_map), "code_version": code_version()}
+    if args.experiment == "e5":
+        options["forces"] = list(args.forces)
+    if args.experiment == "e7":
+        options["gammas"] = list(args.gammas)
+    return options
 
 
 if __name__ == "__main__":

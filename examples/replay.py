@@ -25,8 +25,9 @@ import sys
 import time
 import zipfile
 
-import robots  # (light: the models load on robots.load)
-from harness.cli import ArgumentParser, nonnegative_float, positive_float
+from harness.cli import MAX_DURATION, ArgumentParser, bounded_float, duration_s, viz_target
+
+import robots  # noqa: E402  (light: the models load on robots.load)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -34,13 +35,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", metavar="RUN_DIR", help="run folder (with timeseries.npz) or an NPZ file")
     p.add_argument("--robot", default=None, choices=robots.known_robots(),
                    help="robot drawn (default: the run's summary.json, else cassie)")
-    p.add_argument("--speed", type=positive_float, default=1.0, help="replay speed, x real time (default 1)")
-    p.add_argument("--duration", type=positive_float, default=None, help="replay at most this many simulated seconds")
-    p.add_argument("--viz", nargs="?", const="new", default="new", metavar="ZMQ_URL",
+    p.add_argument("--speed", type=bounded_float(1e-3, 1e3, low_open=False), default=1.0, help="replay speed, x real time (default 1)")
+    p.add_argument("--duration", type=duration_s, default=None, help="replay at most this many simulated seconds")
+    p.add_argument("--viz", nargs="?", const="new", default="new", metavar="ZMQ_URL", type=viz_target,
                    help="start a meshcat server (default) or draw into the one at ZMQ_URL")
-    p.add_argument("--rate", type=positive_float, default=30.0, help="frames per wall-clock second (default 30)")
+    p.add_argument("--rate", type=bounded_float(0.0, 1000.0, " frames/s", low_open=True), default=30.0, help="frames per wall-clock second (default 30)")
     p.add_argument("--loop", action="store_true", help="repeat the replay until interrupted")
-    p.add_argument("--hold", type=nonnegative_float, default=0.0,
+    p.add_argument("--hold", type=bounded_float(0.0, MAX_DURATION, " s"), default=0.0,
                    help="seconds to keep the viewer alive after the replay (default 0)")
     return p
 

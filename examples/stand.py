@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
 from harness.cli import (add_plant_arguments, finite_float, nonnegative_float, parser, plant_draw, plant_options,
                          positive_float, setup_logging)
-from harness.commands import PUSH_DIRECTIONS as DIRECTIONS
-from harness.recorder import TimeSeries
-from harness.results import RunGuard, WallClock, close_all, exit_status, finish, finish_early, release_folder, run_dir
+
+import numpy as np  # noqa: E402  (after harness.cli: a Ctrl-C while numpy imports is one line)
+
+from harness.commands import PUSH_DIRECTIONS as DIRECTIONS  # noqa: E402
+from harness.recorder import TimeSeries  # noqa: E402
+from harness.results import (RunGuard, WallClock, close_all, exit_status, finish, finish_early,  # noqa: E402
+                             release_folder, run_dir)
 
 
 def plot(series: dict[str, np.ndarray], path: str) -> None:
@@ -57,8 +59,11 @@ def check_robot(name: str, p) -> None:
 
     try:
         desc = robots.nominal_description(name)
-    except (ValueError, FileNotFoundError) as err:  # robots.SpecError is a ValueError
+    except (ValueError, OSError) as err:  # robots.SpecError is a ValueError
         p.error(f"--robot {name}: {err}")
+    except SyntaxError as err:  # xml.etree's ParseError: a robot file that is not XML
+        where = f"{err.filename}: " if getattr(err, "filename", None) else ""
+        p.error(f"--robot {name}: a file of the robot is not XML ({where}{err.msg if hasattr(err, 'msg') else err})")
     if len(desc.contacts) < 3:
         p.error(f"--robot {name}: its {len(desc.contacts)} contact point(s) span no support area, so it cannot stand "
                 f"still; step in place with examples/walk.py --robot {name}")

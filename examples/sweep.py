@@ -10,7 +10,10 @@ The controller always runs the nominal model; plant ``k`` is ``robots.draw_plant
 factors of model error drawn together, moderate ranges; ``--factors`` picks some,
 ``--each-factor`` runs each alone). Each run is ``examples/walk.py`` writing
 ``DIR/runs/<scenario>-<controller>-<plant>/``; runs already finished are skipped, so a
-sweep resumes where it stopped. The report (``DIR/report.json``, ``DIR/summary.json``,
+sweep resumes where it stopped. ``DIR/batch.json`` records the run-shaping options (backend,
+robot, duration, seed, scenarios, plateau, factors, plant scale, safeguards, your plant
+file and map by content hash, the code version): a resume with others is refused, naming
+them (``--overwrite`` starts afresh); more plants or controllers extend the sweep. The report (``DIR/report.json``, ``DIR/summary.json``,
 ``DIR/plot.png``): per controller and scenario (and factor), the fall rate with a 95 %
 Wilson interval, the median and 95th percentile of each run's worst plateau error, the
 share of runs within 0.05 m/s, the plants where an adaptive controller fell and H-LIP did
@@ -24,15 +27,18 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # the runs are the parallelism
     os.environ.setdefault(_var, "1")
 
+import importlib.util  # noqa: E402
 import sys  # noqa: E402
+
+from harness.cli import (CONTROLLERS, SEED_LIMIT, bounded_float, nonnegative_int, parser,  # noqa: E402
+                         plant_scale, positive_int, refuse, seed, setup_logging)
 
 import numpy as np  # noqa: E402
 
-from harness.batch import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
-from harness.cli import (CONTROLLERS, nonnegative_float, nonnegative_int, parser, positive_float,  # noqa: E402
-                         positive_int, setup_logging)
+from harness.batch import (NOT_RUN, LocalPool, RayPool, RunSpec, check_ray_address, code_version,  # noqa: E402
+                           file_digest, not_run_record, open_batch, run_all)
 from harness.recorder import TimeSeries  # noqa: E402
-from harness.results import RunGuard, WallClock, exit_status, finish, read_summary, run_dir, write_json  # noqa: E402
+from harness.results import RunGuard, WallClock, exit_status, finish, read_summary, write_json  # noqa: E402
 from harness.sweeps import ERROR_TARGET, SCENARIOS, report, scenario_args, worst_plateau_error  # noqa: E402
 from robots.randomize import FACTORS  # noqa: E402  (numpy only)
 
@@ -92,18 +98,19 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
 def main(argv: list[str] | None = None) -> dict:
     p = parser("sweep", __doc__.splitlines()[0], default_duration=0.0)
     p.add_argument("--plants", type=nonnegative_int, default=10, help="number of randomized plants (seeds first..first+N-1)")
-    p.add_argument("--first-plant", type=nonnegative_int, default=0, help="seed of the first plant")
-    p.add_argument("--plant-seeds", type=nonnegative_int, nargs="+", default=None,
+    p.add_argument("--first-plant", type=seed, default=0, help="seed of the first plant")
+    p.add_argument("--plant-seeds", type=seed, nargs="+", default=None,
                    help="explicit plant seeds (instead of --plants)")
     p.add_argument("--factors", default="all", help="factors drawn together, 'all' or comma-separated names")
     p.add_argument("--each-factor", action="store_true", help="run every factor alone (one group per factor)")
-    p.add_argument("--plant-scale", type=nonnegative_float, default=1.0, help="scale of the randomization ranges")
+    p.add_argument("--plant-scale", type=plant_scale, default=1.0, help="scale of the randomization ranges (at most 3)")
     p.add_argument("--nominal", action="store_true", help="add the nominal plant")
     p.add_argument("--plant", default=None, metavar="FILE", help="add your own plant file (MJCF; with --plant-map)")
     p.add_argument("--plant-map", default=None, metavar="MAP", help="map TOML of --plant (docs/user-plant.md)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     p.add_argument("--scenarios", nargs="+", default=["e1"], choices=sorted(SCENARIOS))
-    p.add_argument("--plateau", type=positive_float, default=10.0, help="plateau length of the profiles, s")
+    p.add_argument("--plateau", type=bounded_float(0.0, 1e4, " s", low_open=True), default=10.0,
+                   help="plateau length of the profiles, s")
     p.add_argument("--safeguards", default="on", choices=("on", "off"), help="learning safeguards (default on)")
     p.add_argument("--jobs", type=positive_int, default=None, help="local worker processes (default: CPU count)")
     p.add_argument("--ray", nargs="?", const="__local_mode__", default=None, metavar="ADDRESS",
@@ -125,10 +132,8 @@ def main(argv: list[str] | None = None) -> dict:
             backends.check_plant_files(args.plant, args.plant_map, args.backend, robot=getattr(args, "robot", None))
         except ValueError as err:
             p.error(str(err))
-    if args.first_plant < 0 or (args.plant_seeds and min(args.plant_seeds) < 0):
-        p.error("plant seeds must be >= 0")
-    if args.jobs is not None and args.jobs < 1:
-        p.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.first_plant + args.plants > SEED_LIMIT:
+        p.error(f"--first-plant {args.first_plant} + --plants {args.plants}: plant seeds must stay below 2^32")
     if args.viz:
         p.error("--viz is not available for sweeps (replay one run with its command instead)")
     if args.factors != "all":
@@ -136,14 +141,16 @@ def main(argv: list[str] | None = None) -> dict:
         if bad:
             p.error(f"unknown factor(s) {bad}; known: all, {', '.join(FACTORS)}")
     if args.ray is not None:
-        try:
-            import ray  # noqa: F401
-        except ImportError:
+        if importlib.util.find_spec("ray") is None:  # (not imported here: RayPool sets Ray up first)
             p.error("--ray needs Ray: pip install 'stepwise[ray]' (or pip install ray)")
+        if args.ray != "__local_mode__":
+            try:
+                check_ray_address(args.ray)
+            except RuntimeError as err:
+                refuse(str(err))
     setup_logging()
-    # an existing sweep folder is resumed (its finished runs are kept): that is what --out is for here
-    out = run_dir(args, resume=lambda d: os.path.isfile(os.path.join(d, "report.json")) or
-                  os.path.isdir(os.path.join(d, "runs")))
+    # an existing sweep folder made with the same run options is resumed (its finished runs kept)
+    out = open_batch(args, "sweep", run_options(args), extent=sweep_extent(args))
     specs = make_specs(args, out)
     jobs = args.jobs or os.cpu_count() or 1
     clock = WallClock()
@@ -165,13 +172,14 @@ def main(argv: list[str] | None = None) -> dict:
             raise
         finally:
             pool.close()
-    status = guard.status if guard.status != "fell" else "completed"
-    if status != "completed":  # runs that wrote their folders while the pool stopped
-        seen = {r["out"] for r in records}
-        for spec in specs:
-            done = read_summary(spec.out) if spec.out not in seen else None
-            if done is not None:
-                records.append({**done, "labels": dict(spec.labels), "out": spec.out, "command": spec.command()})
+    records = complete_records(specs, records, getattr(pool, "stopped_records", []))
+    not_run = [r for r in records if r.get("status") == NOT_RUN]
+    records = [r for r in records if r.get("status") != NOT_RUN]
+    failed = [r for r in records if r.get("status") == "error"]
+    status, message = guard.status if guard.status != "fell" else "completed", guard.message
+    if status == "completed" and failed:
+        status, message = "error", f"{len(failed)} of {len(specs)} runs failed: " + "; ".join(
+            f"{os.path.basename(r['out'])}: {r.get('message')}" for r in failed[:2])
     wall = clock.elapsed()
     groups = report(records)
     series = TimeSeries()
@@ -183,12 +191,15 @@ def main(argv: list[str] | None = None) -> dict:
         if e is not None and not r.get("fell"):
             series.add(**{f"err_{key}": e})
     sim_time = float(sum(r.get("sim_time_s") or 0.0 for r in records))
-    rep = {"executor": executor, "backend": args.backend, "runs_planned": len(specs), "runs_done": len(records),
-           "status": status, **({"message": guard.message} if guard.message else {}), "groups": groups}
+    counts = {"runs_planned": len(specs), "runs_done": len(records), "runs_failed": len(failed),
+              "runs_not_run": len(not_run)}
+    rep = {"executor": executor, "backend": args.backend, **counts, "status": status,
+           **({"message": message} if message else {}), "groups": groups,
+           "not_run": [{"run": os.path.basename(r["out"]), "status": NOT_RUN, "replay": r["command"]} for r in not_run]}
     write_json(os.path.join(out, "report.json"), rep)
     summary = {
         "fell": any(bool(r.get("fell")) for r in records), "status": status,
-        **({"message": guard.message} if guard.message else {}), "sim_time_s": sim_time,
+        **({"message": message} if message else {}), **counts, "sim_time_s": sim_time,
         "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else None,
         "ticks": int(sum(r.get("ticks") or 0 for r in records)),
         "qp_failures": int(sum(r.get("qp_failures") or 0 for r in records)),
@@ -196,24 +207,63 @@ def main(argv: list[str] | None = None) -> dict:
         "report": os.path.join(out, "report.json"),
     }
     finish(out, summary, series, plot)
-    print_report(groups)
+    print_report(groups, summary)
     return {**summary, "groups": groups}
 
 
-def print_report(groups: list[dict]) -> None:
-    print(f"\n{'scenario':8s} {'factor':16s} {'controller':16s} {'runs':>4s} {'falls':>5s} {'fall 95% CI':>13s} "
-          f"{'median':>7s} {'p95':>7s} {'<=0.05':>6s}  worse than H-LIP on")
+def run_options(args) -> dict:
+    """The run-shaping options of this sweep (its manifest): a resume must repeat them."""
+    def digest(path):
+        return None if path is None else {"name": os.path.basename(path), "sha256": file_digest(path)}
+
+    return {"robot": args.robot, "backend": args.backend, "duration": args.duration or None, "seed": args.seed,
+            "scenarios": sorted(args.scenarios), "plateau": args.plateau, "factors": args.factors,
+            "each_factor": args.each_factor, "plant_scale": args.plant_scale, "safeguards": args.safeguards,
+            "plant_file": digest(args.plant), "plant_map": digest(args.plant_map), "code_version": code_version()}
+
+
+def sweep_extent(args) -> dict:
+    """What this sweep covers and may grow by over resumes: plants and controllers."""
+    seeds = list(args.plant_seeds) if args.plant_seeds else list(range(args.first_plant, args.first_plant + args.plants))
+    return {"plant_seeds": seeds, "nominal": bool(args.nominal), "controllers": list(args.controllers)}
+
+
+def complete_records(specs: list[RunSpec], records: list[dict], stopped: list[dict]) -> list[dict]:
+    """One record per spec: those gathered, those a stopping pool returned, the folders written
+    while the pool stopped, and ``not run`` for the rest."""
+    by_out = {r["out"]: r for r in records}
+    for r in stopped:
+        by_out.setdefault(r["out"], r)
+    out = []
+    for spec in specs:
+        rec = by_out.get(spec.out)
+        if rec is None or rec.get("status") == NOT_RUN:
+            done = read_summary(spec.out)
+            rec = ({**done, "labels": dict(spec.labels), "out": spec.out, "command": spec.command()}
+                   if done is not None else not_run_record(spec))
+        out.append(rec)
+    return out
+
+
+def print_report(groups: list[dict], summary: dict | None = None) -> None:
+    print(f"\n{'scenario':8s} {'factor':16s} {'controller':16s} {'runs':>4s} {'falls':>5s} {'errors':>6s} "
+          f"{'fall 95% CI':>13s} {'median':>7s} {'p95':>7s} {'<=0.05':>6s}  worse than H-LIP on")
     for g in groups:
         ci = f"{g['fall_rate_ci95'][0]:.2f}-{g['fall_rate_ci95'][1]:.2f}"
         med = "--" if g["plateau_error_median"] is None else f"{g['plateau_error_median']:.3f}"
         p95 = "--" if g["plateau_error_p95"] is None else f"{g['plateau_error_p95']:.3f}"
         within = "--" if g["within_target_fraction"] is None else f"{g['within_target_fraction']:.2f}"
-        print(f"{g['scenario']:8s} {g['factor']:16s} {g['controller']:16s} {g['runs']:4d} {g['falls']:5d} {ci:>13s} "
-              f"{med:>7s} {p95:>7s} {within:>6s}  {', '.join(g['fell_where_hlip_did_not']) or '-'}")
+        print(f"{g['scenario']:8s} {g['factor']:16s} {g['controller']:16s} {g['runs']:4d} {g['falls']:5d} "
+              f"{g['errors']:6d} {ci:>13s} {med:>7s} {p95:>7s} {within:>6s}  "
+              f"{', '.join(g['fell_where_hlip_did_not']) or '-'}")
         for w in g["worst"][:2]:
             if w["fell"] or (w["worst_plateau_error"] or 0) > ERROR_TARGET:
                 print(f"    worst {w['plant']}: {'fell at %.1f s' % w['sim_time_s'] if w['fell'] else 'error %.3f' % w['worst_plateau_error']}"
                       f"  replay: {w['replay']}")
+    if summary is not None:
+        line = (f"status {summary['status']}: {summary['runs_done']} of {summary['runs_planned']} runs done, "
+                f"{summary['runs_failed']} failed, {summary['runs_not_run']} not run")
+        print(line + (f" ({summary['message']})" if summary.get("message") else ""))
 
 
 if __name__ == "__main__":

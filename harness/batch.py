@@ -12,29 +12,65 @@ interrupted batch resumes.
 Stopping: a KeyboardInterrupt in the waiting process (SIGINT, or SIGTERM through a
 :class:`harness.results.RunGuard`) drops the runs not started and passes the signal on to the
 running ones, which stop at their next tick and write their folders (status
-``interrupted``); the pool returns once they have.
+``interrupted``); the pool returns once they have. A Ray batch does the same through a stop
+flag its tasks poll (no task is cancelled: a cancelled task loses its run's folder). On Linux
+each child also gets SIGTERM when the process that started it dies (even by SIGKILL), so it
+writes its folder rather than running on alone.
+
+A batch folder (:func:`open_batch`) holds a manifest, ``batch.json``: the run-shaping options
+of the command that made it (with content hashes of the files it reads and the code version).
+Resuming it with other run-shaping options is refused, naming the differences; a folder
+without a manifest is never resumed as a batch.
+
+Ray on this machine (:class:`RayPool` without an address) listens on the loopback interface
+only, with no dashboard; the pool checks the sockets of its processes and refuses to run on an
+instance that listens elsewhere (Ray has no authentication: whoever reaches its ports runs
+code as this user).
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import hashlib
+import ipaddress
+import json
 import logging
 import os
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
-from collections.abc import Iterable, Iterator
+import time
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
-from .results import FINAL_STATUSES, finished_summary, read_summary, stop_requested
+from .cli import refuse
+from .results import (FINAL_STATUSES, RESULT_FILES, finished_summary, folder_in_use, read_summary, release_folder,
+                      run_dir, stop_requested, write_json)
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunSpec", "execute", "finished_summary", "LocalPool", "RayPool", "run_all", "FINAL_STATUSES"]
+__all__ = ["RunSpec", "execute", "finished_summary", "LocalPool", "RayPool", "run_all", "FINAL_STATUSES",
+           "NOT_RUN", "not_run_record", "open_batch", "read_manifest", "manifest_differences", "code_version",
+           "file_digest", "check_ray_address", "listening_sockets"]
 
 #: environment of pool children running side by side: one BLAS thread each (the runs are the parallelism)
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: status of a run the batch never started (it stopped first)
+NOT_RUN = "not run"
+#: the manifest of a batch folder
+MANIFEST = "batch.json"
+#: how often a running Ray task looks at the stop flag, s
+STOP_POLL_S = 0.5
+#: how long a stopping batch waits for its running runs to write their folders, s
+STOP_WAIT_S = 300.0
+#: how long a Ray address may take to answer a TCP connection, s
+CONNECT_TIMEOUT_S = 5.0
+_PR_SET_PDEATHSIG = 1
 
 
 @dataclass(frozen=True)
@@ -75,6 +111,30 @@ def _record(spec: RunSpec, returncode: int) -> dict:
     return {**summary, "labels": dict(spec.labels), "out": spec.out, "command": spec.command()}
 
 
+def not_run_record(spec: RunSpec, message: str = "the batch stopped before this run started") -> dict:
+    """The record of a run the batch never started (status ``not run``)."""
+    return {"status": NOT_RUN, "message": message, "fell": False, "sim_time_s": 0.0, "ticks": 0, "qp_failures": 0,
+            "labels": dict(spec.labels), "out": spec.out, "command": spec.command()}
+
+
+def _libc_prctl():
+    """libc's ``prctl`` (Linux), looked up once before any fork; None elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _libc_prctl()
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """``preexec_fn`` of a batch child: SIGTERM when the thread that started it dies."""
+    _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
 class _Children:
     """The child processes running now, to pass a stop signal on to them."""
 
@@ -87,6 +147,8 @@ class _Children:
         with self._lock:
             if self.stopping:
                 return None
+            if _PRCTL is not None:  # a child outlives no batch (its folder gets written, SIGTERM)
+                popen.setdefault("preexec_fn", _die_with_parent)
             proc = subprocess.Popen(args, **popen)
             self._procs.add(proc)
             return proc
@@ -112,15 +174,35 @@ def _stop_signal() -> int:
     return stop_requested() or signal.SIGTERM
 
 
-def execute(spec: RunSpec, capture: bool = True, env: dict | None = None, children: _Children | None = None) -> dict:
+def _wait(proc: subprocess.Popen, should_stop: Callable[[], bool] | None) -> int:
+    """Wait for ``proc``; once ``should_stop()`` is true, SIGTERM it and wait for it to write its folder."""
+    if should_stop is None:
+        return proc.wait()
+    while True:
+        try:
+            return proc.wait(timeout=STOP_POLL_S)
+        except subprocess.TimeoutExpired:
+            if should_stop():
+                with contextlib.suppress(OSError):
+                    proc.send_signal(signal.SIGTERM)
+                return proc.wait()
+
+
+def execute(spec: RunSpec, capture: bool = True, env: dict | None = None, children: _Children | None = None,
+            should_stop: Callable[[], bool] | None = None) -> dict:
     """Run ``spec`` as a child process; return its summary with the spec's labels (``labels``,
     ``out``, ``command``).
 
     ``capture``: the child's printout goes to ``<out>/log.txt`` (else to this process's
     stdout and stderr). A child that exits without a summary (refused: exit status 2, or a
     crash) gives an ``error`` record. A KeyboardInterrupt while waiting passes the signal on
-    to the child, waits for it to write its folder and is raised again.
+    to the child, waits for it to write its folder and is raised again. ``should_stop``
+    (polled every :data:`STOP_POLL_S`): true before the start gives a ``not run`` record
+    (nothing started, no folder made), true later stops the child with SIGTERM (it writes
+    its folder, status ``interrupted``).
     """
+    if should_stop is not None and should_stop():
+        return not_run_record(spec)
     os.makedirs(spec.out, exist_ok=True)
     children = children or _Children()
     fh = open(os.path.join(spec.out, "log.txt"), "w") if capture else None
@@ -131,7 +213,7 @@ def execute(spec: RunSpec, capture: bool = True, env: dict | None = None, childr
             raise KeyboardInterrupt("stopped before this run started")
         try:
             try:
-                returncode = proc.wait()
+                returncode = _wait(proc, should_stop)
             except KeyboardInterrupt:
                 children.stop(_stop_signal())
                 proc.wait()
@@ -166,7 +248,7 @@ class LocalPool:
                     raise KeyboardInterrupt(f"signal {stop_requested()}")
             return
         env = {**os.environ, **ONE_THREAD}
-        pool = ThreadPoolExecutor(self.jobs)
+        pool = ThreadPoolExecutor(max(1, min(self.jobs, len(specs))))
         futures = [pool.submit(execute, s, self.capture, env, children) for s in specs]
         try:
             for f in as_completed(futures):
@@ -190,50 +272,368 @@ class RayPool:
     """Runs specs as Ray tasks, one CPU each (each task runs the script as a child process).
 
     Args:
-        address: None for Ray's local mode: a Ray instance started on this machine with
-            ``jobs`` CPUs (Ray 2.x dropped the old serial ``local_mode``; this is what
-            ``ray.init()`` without an address does), or the address of a running cluster
-            (``"auto"``, ``"ray://host:10001"``, ``"host:6379"``).
+        address: None for a Ray instance started on this machine with ``jobs`` CPUs
+            (Ray 2.x dropped the old serial ``local_mode``; this is what ``ray.init()``
+            without an address does), bound to the loopback interface only, no dashboard; or
+            the address of a running cluster (``"auto"``, ``"ray://host:10001"``,
+            ``"host:6379"``), which must answer within :data:`CONNECT_TIMEOUT_S`.
         jobs: CPUs of the local instance (None: all).
+
+    Raises:
+        RuntimeError: Ray is not installed, the address does not answer, or the local
+            instance listens on another interface than loopback (it is shut down again).
+
+    Stopping (a KeyboardInterrupt while :meth:`run` waits): a stop flag (a Ray actor) is
+    set; running tasks send SIGTERM to their child, which writes its folder (``interrupted``),
+    tasks not started return ``not run`` records; :meth:`run` waits for all of them
+    (:data:`STOP_WAIT_S` at most), keeps their records in ``stopped_records`` and re-raises.
     """
 
     def __init__(self, address: str | None = None, jobs: int | None = None) -> None:
+        if address is not None:
+            check_ray_address(address)
+        else:  # the node's address is loopback: its servers listen there only
+            os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
         try:
             import ray
         except ImportError:
             raise RuntimeError("--ray needs Ray: pip install 'stepwise[ray]' (or pip install ray)") from None
         self.ray = ray
+        self.stopped_records: list[dict] = []
         kwargs = dict(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False,
                       logging_level=logging.ERROR, runtime_env={"env_vars": dict(ONE_THREAD)})
-        if address is None:
-            ray.init(num_cpus=jobs, **kwargs)
-        else:
-            ray.init(address=address, **kwargs)
+        handlers = _current_signal_handlers()  # ray.init installs its own SIGTERM handler: ours stay
+        try:
+            if address is None:
+                with contextlib.suppress(ImportError, AttributeError):
+                    from ray._private import ray_constants
+
+                    ray_constants.ENABLE_RAY_CLUSTER = False  # (if Ray was imported before the variable was set)
+                ray.init(num_cpus=jobs, _node_ip_address="127.0.0.1", **kwargs)
+                self._check_private()
+            else:
+                ray.init(address=address, **kwargs)
+        finally:
+            _restore_signal_handlers(handlers)
         self._task = ray.remote(num_cpus=1)(_ray_execute)
+        self._stop = ray.remote(num_cpus=0)(_StopFlag).remote()
+
+    def _check_private(self) -> None:
+        """Refuse a local instance whose processes listen beyond loopback (Linux: /proc)."""
+        sockets = listening_sockets(os.getpid())
+        if sockets is None:
+            log.warning("cannot list the sockets of the local Ray instance here (no /proc): not checked")
+            return
+        public = [(name, ip, port) for _, name, ip, port in sockets if not _is_loopback(ip)]
+        if public:
+            self.ray.shutdown()
+            name, ip, port = public[0]
+            raise RuntimeError(f"the local Ray instance listens beyond loopback ({name} on {ip}:{port}, "
+                               f"{len(public)} socket(s)); Ray {self.ray.__version__} cannot run privately here, "
+                               "so it was shut down")
 
     def run(self, specs: list[RunSpec]) -> Iterator[dict]:
         ray = self.ray
         cwd = os.getcwd()
-        pending = [self._task.remote(s, cwd) for s in specs]
+        pending = [self._task.remote(s, cwd, self._stop) for s in specs]
         try:
-            while pending:
-                done, pending = ray.wait(pending, num_returns=1)
-                yield ray.get(done[0])
-        except BaseException:
-            for ref in pending:
-                ray.cancel(ref)  # a KeyboardInterrupt in the task: it stops its child, which writes its folder
+            while pending:  # (a timeout, so that a signal is taken within a second)
+                done, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+                if done:
+                    yield ray.get(done[0])
+        except BaseException:  # a signal (KeyboardInterrupt) or the consumer stopped: stop, wait, keep
             if pending:
-                ray.wait(pending, num_returns=len(pending), timeout=120)
+                self._stop_tasks(pending)
             raise
+
+    def _stop_tasks(self, pending: list) -> None:
+        """Set the stop flag and wait for the pending tasks: each writes its run or returns ``not run``."""
+        ray = self.ray
+        log.warning("stopping the batch: %d Ray task(s) write their runs' folders first", len(pending))
+        ray.get(self._stop.set.remote())
+        ready, left = ray.wait(pending, num_returns=len(pending), timeout=STOP_WAIT_S)
+        for ref in ready:
+            try:
+                self.stopped_records.append(ray.get(ref))
+            except Exception as err:  # noqa: BLE001 - a task that died: its run's folder tells
+                log.error("a Ray task failed while stopping: %s", err)
+        if left:
+            log.error("%d Ray task(s) did not finish within %g s of the stop", len(left), STOP_WAIT_S)
 
     def close(self) -> None:
         self.ray.shutdown()
 
 
-def _ray_execute(spec: RunSpec, cwd: str) -> dict:
-    """A Ray task: :func:`execute` from the driver's working folder (relative paths hold)."""
+class _StopFlag:
+    """A Ray actor: the batch's stop flag, polled by its tasks."""
+
+    def __init__(self) -> None:
+        self.stopped = False
+
+    def set(self) -> bool:
+        self.stopped = True
+        return True
+
+    def get(self) -> bool:
+        return self.stopped
+
+
+def _ray_execute(spec: RunSpec, cwd: str, stop) -> dict:
+    """A Ray task: :func:`execute` from the driver's working folder (relative paths hold),
+    stopping when the batch's stop flag is set."""
+    import ray
+
     os.chdir(cwd)
-    return execute(spec, True, {**os.environ, **ONE_THREAD})
+    return execute(spec, True, {**os.environ, **ONE_THREAD}, should_stop=lambda: ray.get(stop.get.remote()))
+
+
+def _current_signal_handlers() -> dict:
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signal_handlers(handlers: dict) -> None:
+    for sig, handler in handlers.items():
+        if handler is not None:
+            signal.signal(sig, handler)
+
+
+def _is_loopback(ip: str) -> bool:
+    try:
+        addr = ipaddress.ip_address(ip)
+    except ValueError:
+        return False
+    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
+        addr = addr.ipv4_mapped
+    return addr.is_loopback
+
+
+def check_ray_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Raise RuntimeError (one line) unless ``address`` (``host:port`` or ``ray://host:port``;
+    ``auto`` is left to Ray) accepts a TCP connection within ``timeout_s``."""
+    if address == "auto":
+        return
+    hostport = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port = hostport.rstrip("/").rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536 or not host:
+        raise RuntimeError(f"--ray {address!r}: expected HOST:PORT, ray://HOST:PORT or auto")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as err:
+        why = f"no answer within {timeout_s:g} s" if isinstance(err, socket.timeout) else (err.strerror or str(err))
+        raise RuntimeError(f"--ray {address}: no Ray cluster answers there ({why})") from None
+
+
+def _process_tree(root: int) -> list[int]:
+    """``root`` and its descendants (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    stat = fh.read()
+                children.setdefault(int(stat[stat.rindex(")") + 2:].split()[1]), []).append(int(d))
+            except (OSError, ValueError, IndexError):
+                continue
+    tree, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        tree.append(pid)
+        todo += children.get(pid, [])
+    return tree
+
+
+def _listening_by_inode() -> dict[str, tuple[str, int]]:
+    """Listening TCP sockets of this machine by inode: (address, port), from /proc/net/tcp{,6}."""
+    out = {}
+    for family, path in ((socket.AF_INET, "/proc/net/tcp"), (socket.AF_INET6, "/proc/net/tcp6")):
+        try:
+            with open(path) as fh:
+                lines = fh.readlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            if len(f) < 10 or f[3] != "0A":  # TCP_LISTEN
+                continue
+            hex_ip, hex_port = f[1].split(":")
+            raw = bytes.fromhex(hex_ip)
+            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))  # host-order 32-bit words
+            out[f[9]] = (socket.inet_ntop(family, raw), int(hex_port, 16))
+    return out
+
+
+def listening_sockets(root: int) -> list[tuple[int, str, str, int]] | None:
+    """The TCP sockets listening in process ``root`` and its descendants: (pid, process name,
+    address, port) each; None where there is no /proc to read them from."""
+    if not os.path.isfile("/proc/net/tcp"):
+        return None
+    listening = _listening_by_inode()
+    found = []
+    for pid in _process_tree(root):
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+            with open(f"/proc/{pid}/comm") as fh:
+                name = fh.read().strip()
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                link = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if link.startswith("socket:[") and link[8:-1] in listening:
+                found.append((pid, name, *listening[link[8:-1]]))
+    return found
+
+
+# ---------------------------------------------------------------------- batch folders and their manifest
+
+
+def code_version() -> str:
+    """This code's version: the package version and, in a git checkout, its commit."""
+    try:
+        from importlib.metadata import version
+
+        base = version("stepwise")
+    except Exception:  # noqa: BLE001 - not installed as a distribution
+        base = "unknown"
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if os.path.exists(os.path.join(repo, ".git")):
+        try:
+            sha = subprocess.run(["git", "-C", repo, "rev-parse", "HEAD"], capture_output=True, text=True,
+                                 timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            sha = ""
+        if sha:
+            return f"{base}+g{sha[:12]}"
+    return base
+
+
+def file_digest(path: str) -> str:
+    """SHA-256 of a file's content (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(out: str) -> dict | None:
+    """The manifest of the batch folder ``out`` (None: not a batch folder, or not readable)."""
+    try:
+        with open(os.path.join(out, MANIFEST)) as fh:
+            manifest = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    return manifest if isinstance(manifest, dict) and isinstance(manifest.get("options"), dict) else None
+
+
+def _short(value) -> str:
+    text = json.dumps(value) if not isinstance(value, str) else value
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def manifest_differences(old: dict, new: dict) -> list[str]:
+    """The run-shaping options that differ, ``name: then -> now`` each (sorted by name)."""
+    keys = sorted(set(old) | set(new))
+    return [f"{k}: {_short(old.get(k))} -> {_short(new.get(k))}" for k in keys if old.get(k) != new.get(k)]
+
+
+def _non_empty(path: str) -> bool:
+    if os.path.isdir(path):
+        return any(not name.startswith(".") for name in os.listdir(path))
+    return os.path.exists(path)
+
+
+def _remove(path: str) -> None:
+    if os.path.isdir(path) and not os.path.islink(path):
+        shutil.rmtree(path)
+    elif os.path.lexists(path):
+        os.remove(path)
+
+
+def _busy_runs(out: str, owned: list[str]) -> list[str]:
+    """Run folders under ``owned`` (and ``owned`` itself) that another process writes now."""
+    busy = []
+    for rel in owned:
+        path = os.path.join(out, rel)
+        candidates = [path] + ([os.path.join(path, d) for d in os.listdir(path)] if os.path.isdir(path) else [])
+        busy += [c for c in candidates if os.path.isdir(c) and folder_in_use(c)]
+    return busy
+
+
+def open_batch(args, kind: str, options: dict, extent: dict | None = None, owned: Iterable[str] = ("runs",),
+               extra: Iterable[str] = ("report.json",)) -> str:
+    """Take the batch folder ``args.out`` (or a new default one), check it against this
+    command and write its manifest; return the folder (locked for this process).
+
+    Args:
+        args: ``out``, ``overwrite``, ``example`` (as :func:`harness.results.run_dir`).
+        kind: the batch's kind (``sweep``, ``experiment``); a folder of another kind is refused.
+        options: the run-shaping options (JSON-ready; content hashes of files, the code
+            version): a folder made with other options is refused (one line naming the
+            differences, exit 2), or with ``--overwrite`` emptied and started afresh.
+        extent: what the batch covers and may grow by (e.g. plants, controllers): recorded,
+            merged over resumes, never compared.
+        owned: paths inside the folder the batch writes its runs to; a folder without a
+            manifest holding any of them (or results) is no batch and is refused unless
+            ``--overwrite`` (which removes them).
+        extra: further files of the batch removed by ``--overwrite`` (its report).
+
+    A run folder under ``owned`` that another process writes now (a batch killed with
+    SIGKILL leaves its running runs going) is refused too.
+    """
+    owned, extra = list(owned), list(extra)
+    out = run_dir(args, resume=lambda d: (read_manifest(d) or {}).get("kind") == kind)
+    old = read_manifest(out)
+    overwrite = bool(getattr(args, "overwrite", False))
+
+    def refused(message: str) -> None:
+        release_folder(out)
+        refuse(message)
+
+    busy = _busy_runs(out, owned)
+    if busy:
+        refused(f"--out {out!r}: its run {os.path.relpath(busy[0], out)!r} is being written by another process now "
+                "(a batch stopped by SIGKILL leaves its runs going); wait for it or stop it")
+    if overwrite:
+        for rel in [*owned, *extra, MANIFEST, *RESULT_FILES]:
+            _remove(os.path.join(out, rel))
+        old = None
+    elif old is None:
+        held = [rel for rel in owned if _non_empty(os.path.join(out, rel))]
+        if held:
+            refused(f"--out {out!r} holds {', '.join(held)} but no {MANIFEST}: it is no {kind} folder; "
+                    "choose another folder or add --overwrite")
+    elif old.get("kind") != kind:
+        refused(f"--out {out!r} is a {old.get('kind')} folder, not a {kind} one; choose another folder")
+    else:
+        diffs = manifest_differences(old["options"], options)
+        if diffs:
+            refused(f"--out {out!r} is a {kind} made with other run options ({'; '.join(diffs)}): resume it with "
+                    "the same ones, choose another folder or add --overwrite")
+    merged = _merge_extent((old or {}).get("extent") or {}, extent or {})
+    now = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    manifest = {"kind": kind, "options": options, "extent": merged, "created": (old or {}).get("created", now),
+                "updated": now, "command": [os.path.basename(sys.argv[0]), *sys.argv[1:]]}
+    write_json(os.path.join(out, MANIFEST), manifest)
+    if old is not None:
+        log.info("resuming the %s in %s", kind, out)
+    return out
+
+
+def _merge_extent(old: dict, new: dict) -> dict:
+    """Union of two extents (lists merged in order, other values from ``new``)."""
+    merged = dict(old)
+    for k, v in new.items():
+        if isinstance(v, list) and isinstance(old.get(k), list):
+            merged[k] = old[k] + [x for x in v if x not in old[k]]
+        else:
+            merged[k] = v
+    return merged
 
 
 def run_all(specs: Iterable[RunSpec], pool, progress: bool = True) -> list[dict]:

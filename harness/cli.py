@@ -4,15 +4,26 @@ common options and the plant options.
 Every example takes ``--robot``, ``--backend mujoco|pybullet``, ``--duration SECONDS``,
 ``--seed N``, ``--out DIR`` (default ``runs/<example>-<timestamp>``), ``--overwrite`` and
 ``--viz``. Bad input is one line on stderr and exit status 2, naming the option and the value,
-before any model loads. Nothing here imports a heavy module (``--help`` stays fast).
+before any model loads: the argument types bound every value to what means something
+physically (a duration up to a day and more, :data:`MAX_DURATION`; seeds below 2^32; a plant
+scale up to 3), and :meth:`ArgumentParser.parse_args` then checks what spans options (``--T``
+and ``--z0`` within the robot's reach, ``--plant-factors`` only with ``--plant-seed``,
+``--jobs`` within the machine). Nothing here imports a heavy module (``--help`` stays fast).
+
+Importing this module makes an uncaught KeyboardInterrupt (a Ctrl-C before a run has taken
+its signals, e.g. while the modules import) one line on stderr instead of a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
+import logging
 import math
 import os
+import re
 import sys
+import time
 
 BACKENDS = ("mujoco", "pybullet")
 #: ``planners.CONTROLLER_NAMES``, spelled out so that ``--help`` needs no import of planners
@@ -20,6 +31,23 @@ BACKENDS = ("mujoco", "pybullet")
 CONTROLLERS = ("hlip", "adaptive-state", "adaptive-output")
 #: exit status of a refused command line (argparse's)
 USAGE_ERROR = 2
+#: the longest run accepted, s (a little more than a day of simulated time)
+MAX_DURATION = 1e5
+#: seeds are numpy's 32-bit seeds: 0 <= seed < 2^32
+SEED_LIMIT = 2**32
+#: the largest scale of the randomization ranges (3: three times the moderate ranges)
+MAX_PLANT_SCALE = 3.0
+#: step time T accepted, s (below 0.1 s a swing cannot reach its foothold at a 1 ms tick)
+T_RANGE = (0.1, 1.0)
+#: standing COM height of each robot, m (measured at its ``q_stand``): ``--z0`` must lie
+#: within :data:`Z0_REACH` times it (a deep crouch to nearly straight legs)
+STANDING_COM_HEIGHT = {"cassie": 0.83, "g1": 0.69, "bolt": 0.33, "go2": 0.30}
+Z0_REACH = (0.5, 1.15)
+#: memory a batch worker needs, bytes (a walk.py child: models, engine, recorder)
+WORKER_MEMORY = 1 << 30
+#: ``--jobs`` at most this many times the CPU count
+JOBS_PER_CORE = 4
+_VIZ_URL = re.compile(r"^tcp://(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9.-]+):(\d{1,5})$")
 
 
 def refuse(message: str) -> None:
@@ -30,12 +58,20 @@ def refuse(message: str) -> None:
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse with one-line errors: ``prog: error: <message> (--help: usage)``, exit status 2."""
+    """argparse with one-line errors: ``prog: error: <message> (--help: usage)``, exit status 2.
+
+    :meth:`parse_args` also checks the values that span options (:func:`check_values`).
+    """
 
     def error(self, message: str):  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message} (--help: usage)\n")
         sys.stderr.flush()
         raise SystemExit(USAGE_ERROR)
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        ns = super().parse_args(args, namespace)
+        check_values(ns, self)
+        return ns
 
 
 def finite_float(text: str) -> float:
@@ -84,6 +120,103 @@ def positive_int(text: str) -> int:
     return value
 
 
+def bounded_float(low: float, high: float, unit: str = "", low_open: bool = False):
+    """argparse type: a finite number in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    def parse(text: str) -> float:
+        value = finite_float(text)
+        if value > high or value < low or (low_open and value == low):
+            left = "(" if low_open else "["
+            raise argparse.ArgumentTypeError(f"must be in {left}{low:g}, {high:g}]{unit}, got {text}")
+        return value
+
+    return parse
+
+
+#: argparse type of ``--duration``: seconds in (0, MAX_DURATION]
+duration_s = bounded_float(0.0, MAX_DURATION, " s", low_open=True)
+#: argparse type of a plant scale: [0, MAX_PLANT_SCALE]
+plant_scale = bounded_float(0.0, MAX_PLANT_SCALE)
+
+
+def seed(text: str) -> int:
+    """argparse type: a seed, an integer with 0 <= seed < 2^32."""
+    value = nonnegative_int(text)
+    if value >= SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"must be below 2^32 = {SEED_LIMIT}, got {text}")
+    return value
+
+
+def viz_target(text: str) -> str:
+    """argparse type of ``--viz``: ``new`` (start a meshcat server) or a ZMQ URL ``tcp://HOST:PORT``."""
+    if text in ("", "new"):
+        return "new"
+    m = _VIZ_URL.match(text)
+    if m is None or not 0 < int(m.group(2)) < 65536:
+        raise argparse.ArgumentTypeError(f"must be a meshcat ZMQ URL tcp://HOST:PORT (e.g. tcp://127.0.0.1:6000) "
+                                         f"or nothing, got {text!r}")
+    return text
+
+
+def available_memory() -> int | None:
+    """Memory available to new processes, bytes (Linux ``MemAvailable``; None: unknown)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def jobs_limit() -> tuple[int, str]:
+    """The most worker processes this machine takes and why: at most :data:`JOBS_PER_CORE`
+    per CPU and one per :data:`WORKER_MEMORY` of available memory."""
+    cores = os.cpu_count() or 1
+    limit, why = JOBS_PER_CORE * cores, f"{JOBS_PER_CORE} x {cores} cores"
+    mem = available_memory()
+    if mem is not None:
+        by_memory = max(1, int(mem // WORKER_MEMORY))
+        why += f", {mem / 2**30:.1f} GB available at about {WORKER_MEMORY / 2**30:g} GB a worker"
+        limit = min(limit, by_memory)
+    return limit, why
+
+
+def check_values(ns: argparse.Namespace, p: argparse.ArgumentParser) -> None:
+    """The checks that span options or need the robot, after parsing (one line, exit 2).
+
+    Acts on the options present: ``t_ssp`` (``--T``), ``z0``, ``plant_factors`` /
+    ``plant_scale`` (only with ``plant_seed``; then their defaults are filled in) and
+    ``jobs``.
+    """
+    t_ssp = getattr(ns, "t_ssp", None)
+    if t_ssp is not None and not T_RANGE[0] <= t_ssp <= T_RANGE[1]:
+        p.error(f"argument --T: must be in [{T_RANGE[0]:g}, {T_RANGE[1]:g}] s, got {t_ssp:g}")
+    z0 = getattr(ns, "z0", None)
+    standing = STANDING_COM_HEIGHT.get(getattr(ns, "robot", None))
+    if z0 is not None and standing is not None:
+        low, high = (f * standing for f in Z0_REACH)
+        if not low <= z0 <= high:
+            p.error(f"argument --z0: must be within the reach of {ns.robot}, [{low:.2f}, {high:.2f}] m "
+                    f"(its COM stands at {standing:g} m), got {z0:g}")
+    if hasattr(ns, "plant_factors") and hasattr(ns, "plant_seed"):
+        if ns.plant_seed is None:
+            given = [opt for opt, v in (("--plant-factors", ns.plant_factors), ("--plant-scale", ns.plant_scale))
+                     if v is not None]
+            if given:
+                p.error(f"{' and '.join(given)}: only with --plant-seed N (they shape a randomized plant)")
+        ns.plant_factors = "all" if ns.plant_factors is None else ns.plant_factors
+        ns.plant_scale = 1.0 if ns.plant_scale is None else ns.plant_scale
+    jobs = getattr(ns, "jobs", None)
+    if jobs is not None:
+        limit, why = jobs_limit()
+        if jobs > limit:
+            p.error(f"argument --jobs: at most {limit} on this machine ({why}), got {jobs}")
+
+
 def robot_choice(robots: tuple[str, ...], spec_files: bool):
     """argparse type of ``--robot``: one of ``robots``, or (``spec_files``) a robot spec ``*.toml`` file."""
     def parse(text: str) -> str:
@@ -111,12 +244,13 @@ def parser(example: str, description: str, robots: tuple[str, ...] = ("cassie",)
     p.add_argument("--robot", default=robots[0], type=robot_choice(robots, spec_files), metavar=metavar,
                    help="robot to run (default %(default)s)")
     p.add_argument("--backend", default="mujoco", choices=BACKENDS, help="physics engine (default %(default)s)")
-    p.add_argument("--duration", type=positive_float, default=default_duration, help="simulated seconds")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
+    p.add_argument("--duration", type=duration_s, default=default_duration,
+                   help=f"simulated seconds (at most {MAX_DURATION:g})")
+    p.add_argument("--seed", type=seed, default=0, help="random seed, 0 <= N < 2^32")
     p.add_argument("--out", default=None, help="output folder (default runs/<example>-<timestamp>); "
                                                 "a folder holding results is refused without --overwrite")
     p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
-    p.add_argument("--viz", nargs="?", const="new", default=None, metavar="ZMQ_URL",
+    p.add_argument("--viz", nargs="?", const="new", default=None, metavar="ZMQ_URL", type=viz_target,
                    help="live meshcat view: start a server (default) or connect to ZMQ_URL")
     return p
 
@@ -125,12 +259,14 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     """``--plant-seed/--plant-factors/--plant-scale``: simulate a randomized plant (robots.draw_plant);
     ``--plant/--plant-map``: simulate the user's own plant file."""
     g = p.add_argument_group("plant (what the simulator runs; the controller keeps the nominal model)")
-    g.add_argument("--plant-seed", type=nonnegative_int, default=None,
+    g.add_argument("--plant-seed", type=seed, default=None,
                    help="simulate the randomized plant drawn from this seed (default: the nominal plant)")
-    g.add_argument("--plant-factors", default="all",
-                   help="factors of model error drawn, 'all' or comma-separated names (default %(default)s)")
-    g.add_argument("--plant-scale", type=nonnegative_float, default=1.0,
-                   help="scale of the randomization ranges (1: the moderate ranges)")
+    # (None: not given; check_values refuses them without --plant-seed, then fills in 'all' and 1)
+    g.add_argument("--plant-factors", default=None,
+                   help="with --plant-seed: factors of model error drawn, 'all' or comma-separated names (default all)")
+    g.add_argument("--plant-scale", type=plant_scale, default=None,
+                   help=f"with --plant-seed: scale of the randomization ranges (1: the moderate ranges, "
+                        f"at most {MAX_PLANT_SCALE:g})")
     g.add_argument("--plant", default=None, metavar="FILE",
                    help="simulate your own plant file of the robot (MJCF with mujoco, URDF with pybullet; "
                         "docs/user-plant.md)")
@@ -172,8 +308,64 @@ def plant_draw(args: argparse.Namespace, p: argparse.ArgumentParser, robot_desc=
         p.error(str(err))
 
 
-def setup_logging() -> None:
-    """Warnings and errors of the library on stderr, one line each (what the examples use)."""
-    import logging
+class RepeatFilter(logging.Filter):
+    """Rate limit of repeated warnings: a message (same logger, level and format string,
+    whatever its arguments) passes ``burst`` times, then at most once every ``every_s``
+    seconds with the count of the ones held back since; :meth:`flush` logs the counts still
+    held (at exit)."""
 
+    def __init__(self, burst: int = 3, every_s: float = 10.0, clock=time.monotonic) -> None:
+        super().__init__()
+        self.burst, self.every_s, self.clock = burst, every_s, clock
+        self._seen: dict[tuple, list] = {}  # key -> [count, held back, last passed at, last record]
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR or getattr(record, "_repeat_summary", False):
+            return True
+        key = (record.name, record.levelno, str(record.msg))
+        entry = self._seen.setdefault(key, [0, 0, -math.inf, None])
+        entry[0] += 1
+        now = self.clock()
+        if entry[0] <= self.burst or now - entry[2] >= self.every_s:
+            if entry[1]:
+                record.msg = f"{record.msg} [and {entry[1]} more like this since]"
+            entry[1], entry[2] = 0, now
+            return True
+        entry[1] += 1
+        entry[3] = record
+        return False
+
+    def flush(self) -> None:
+        """Log one line per message with repeats held back (their count and the last one)."""
+        for (name, level, _), entry in self._seen.items():
+            if entry[1] and entry[3] is not None:
+                last = entry[3]
+                logging.getLogger(name).log(level, "%s [%d more like this held back, %d in all]", last.getMessage(),
+                                            entry[1], entry[0], extra={"_repeat_summary": True})
+                entry[1] = 0
+
+
+def setup_logging() -> None:
+    """Warnings and errors of the library on stderr, one line each (what the examples use);
+    repeated warnings are rate-limited with a count (:class:`RepeatFilter`)."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    for handler in logging.getLogger().handlers:
+        if not any(isinstance(f, RepeatFilter) for f in handler.filters):
+            repeat = RepeatFilter()
+            handler.addFilter(repeat)
+            atexit.register(repeat.flush)
+
+
+def _interrupt_hook(exc_type, exc, tb) -> None:
+    """``sys.excepthook``: an uncaught KeyboardInterrupt is one line (a Ctrl-C before a run
+    took its signals); anything else goes to the previous hook."""
+    if issubclass(exc_type, KeyboardInterrupt):
+        sys.stderr.write("interrupted (Ctrl-C)\n")
+        sys.stderr.flush()
+        return
+    _previous_hook(exc_type, exc, tb)
+
+
+_previous_hook = sys.excepthook
+if sys.excepthook is sys.__excepthook__:
+    sys.excepthook = _interrupt_hook

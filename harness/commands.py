@@ -24,6 +24,9 @@ import numpy as np
 MAX_FORCE = 5000.0  # N: the largest push or drag accepted (Cassie weighs 330 N)
 MAX_SPEED = 5.0  # m/s: the largest velocity command accepted
 MAX_YAW_RATE = 2.0  # rad/s: the largest yaw-rate command accepted
+MAX_DURATION = 1e5  # s: the longest profile, push start or push accepted (harness.cli.MAX_DURATION)
+MAX_WAYPOINT = 1e3  # m: waypoints within this distance of the path's start
+MAX_PATH_LENGTH = 1e4  # m: the longest path accepted
 YAW_ACCEL = 1.0  # rad/s^2: rate limit of the yaw-rate command
 DRAG_RAMP = 5.0  # s: a drag comes in over this time
 BIAS_RAMP = 5.0  # s: the E4 velocity bias comes in over this time
@@ -50,13 +53,16 @@ def parse_profile(text: str) -> list[tuple[float, float, float, float]]:
         vx, vy, wz, dur = values if len(values) == 4 else (values[0], values[1], 0.0, values[2])
         if not all(np.isfinite([vx, vy, wz, dur])):
             raise ValueError(f"bad profile entry {item!r} (--profile): values must be finite")
-        if dur <= 0:
-            raise ValueError(f"bad profile entry {item!r} (--profile): duration must be > 0")
+        if not 0 < dur <= MAX_DURATION:
+            raise ValueError(f"bad profile entry {item!r} (--profile): duration must be in (0, {MAX_DURATION:g}] s")
         if max(abs(vx), abs(vy)) > MAX_SPEED:
             raise ValueError(f"bad profile entry {item!r} (--profile): |velocity| must be <= {MAX_SPEED:g} m/s")
         if abs(wz) > MAX_YAW_RATE:
             raise ValueError(f"bad profile entry {item!r} (--profile): |wz| must be <= {MAX_YAW_RATE:g} rad/s")
         out.append((vx, vy, wz, dur))
+    total = sum(p[3] for p in out)
+    if total > MAX_DURATION:
+        raise ValueError(f"--profile lasts {total:g} s in all; at most {MAX_DURATION:g} s")
     return out
 
 
@@ -70,9 +76,10 @@ def parse_pushes(text: str) -> list[tuple[float, float, float, float]]:
             fx, fy, t0, dur = (float(x) for x in item.split(":"))
         except ValueError:
             raise ValueError(f"bad --push {item!r}: expected Fx:Fy:start:seconds") from None
-        if not all(np.isfinite([fx, fy, t0, dur])) or t0 < 0 or dur <= 0 or max(abs(fx), abs(fy)) > MAX_FORCE:
-            raise ValueError(f"bad --push {item!r}: forces finite and within +-{MAX_FORCE:g} N, start >= 0 s, "
-                             "duration > 0 s")
+        if (not all(np.isfinite([fx, fy, t0, dur])) or not 0 <= t0 <= MAX_DURATION or not 0 < dur <= MAX_DURATION
+                or max(abs(fx), abs(fy)) > MAX_FORCE):
+            raise ValueError(f"bad --push {item!r}: forces finite and within +-{MAX_FORCE:g} N, start in "
+                             f"[0, {MAX_DURATION:g}] s, duration in (0, {MAX_DURATION:g}] s")
         out.append((fx, fy, t0, dur))
     return out
 
@@ -116,7 +123,15 @@ def load_waypoints(text: str) -> np.ndarray:
                 raise ValueError(f"--path {text}: line {n} {line!r} is not x,y (m)")
             rows.append((x, y))
     pts = np.array(rows, dtype=float).reshape(-1, 2)
-    planners.Path(pts)  # raises on < 2 points, non-finite or repeated waypoints
+    if not np.isfinite(pts).all():
+        raise ValueError(f"--path {text}: waypoints must be finite numbers (m)")
+    far = np.abs(pts - pts[:1]).max(initial=0.0)
+    if far > MAX_WAYPOINT:
+        raise ValueError(f"--path {text}: waypoints must lie within {MAX_WAYPOINT:g} m of the first one, "
+                         f"one is {far:g} m away")
+    path = planners.Path(pts)  # raises on < 2 points, non-finite or repeated waypoints
+    if path.length > MAX_PATH_LENGTH:
+        raise ValueError(f"--path {text}: the path is {path.length:g} m long; at most {MAX_PATH_LENGTH:g} m")
     return pts
 
 

@@ -98,6 +98,24 @@ def _lock_folder(out: str) -> bool:
     return True
 
 
+def folder_in_use(out: str) -> bool:
+    """Whether another process holds ``out/.lock`` now (writes that run folder)."""
+    path = os.path.join(out, ".lock")
+    if fcntl is None or not os.path.isfile(path) or os.path.abspath(out) in _FOLDER_LOCKS:
+        return False
+    try:
+        fd = os.open(path, os.O_RDWR)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # (closing releases the lock taken just now)
+    return False
+
+
 def release_folder(out: str) -> None:
     """Let other runs write ``out`` again (after this run's results are written)."""
     key = os.path.abspath(out)
