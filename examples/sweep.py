@@ -253,8 +253,9 @@ def print_report(groups: list[dict], summary: dict | None = None) -> None:
         med = "--" if g["plateau_error_median"] is None else f"{g['plateau_error_median']:.3f}"
         p95 = "--" if g["plateau_error_p95"] is None else f"{g['plateau_error_p95']:.3f}"
         within = "--" if g["within_target_fraction"] is None else f"{g['within_target_fraction']:.2f}"
+        errors = sum(f["status"] == "error" for f in g["failed_runs"])  # (interrupted runs are no errors)
         print(f"{g['scenario']:8s} {g['factor']:16s} {g['controller']:16s} {g['runs']:4d} {g['falls']:5d} "
-              f"{g['errors']:6d} {ci:>13s} {med:>7s} {p95:>7s} {within:>6s}  "
+              f"{errors:6d} {ci:>13s} {med:>7s} {p95:>7s} {within:>6s}  "
               f"{', '.join(g['fell_where_hlip_did_not']) or '-'}")
         for w in g["worst"][:2]:
             if w["fell"] or (w["worst_plateau_error"] or 0) > ERROR_TARGET:

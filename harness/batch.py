@@ -49,8 +49,8 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 from .cli import refuse
-from .results import (FINAL_STATUSES, RESULT_FILES, finished_summary, folder_in_use, read_summary, release_folder,
-                      run_dir, stop_requested, write_json)
+from .results import (FINAL_STATUSES, RESULT_FILES, discard, finished_summary, folder_in_use, read_summary,
+                      release_folder, run_dir, stop_requested, write_json)
 
 log = logging.getLogger(__name__)
 
@@ -283,10 +283,14 @@ class RayPool:
         RuntimeError: Ray is not installed, the address does not answer, or the local
             instance listens on another interface than loopback (it is shut down again).
 
-    Stopping (a KeyboardInterrupt while :meth:`run` waits): a stop flag (a Ray actor) is
-    set; running tasks send SIGTERM to their child, which writes its folder (``interrupted``),
-    tasks not started return ``not run`` records; :meth:`run` waits for all of them
-    (:data:`STOP_WAIT_S` at most), keeps their records in ``stopped_records`` and re-raises.
+    Stopping (a KeyboardInterrupt while :meth:`run` waits): a stop file is made next to the
+    run folders (``<parent>/.stop-<pid>``; the tasks look for it every :data:`STOP_POLL_S`:
+    a file, not a Ray call, since a task blocked in ``ray.get`` lends its CPU to the next
+    task); running tasks send SIGTERM to their child, which writes its folder
+    (``interrupted``), tasks not started return ``not run`` records; :meth:`run` waits for all
+    of them (:data:`STOP_WAIT_S` at most), keeps their records in ``stopped_records`` and
+    re-raises. On a cluster the run folders (and so the stop file) must be on a file system
+    the nodes share, as for resuming a batch.
     """
 
     def __init__(self, address: str | None = None, jobs: int | None = None) -> None:
@@ -316,7 +320,6 @@ class RayPool:
         finally:
             _restore_signal_handlers(handlers)
         self._task = ray.remote(num_cpus=1)(_ray_execute)
-        self._stop = ray.remote(num_cpus=0)(_StopFlag).remote()
 
     def _check_private(self) -> None:
         """Refuse a local instance whose processes listen beyond loopback (Linux: /proc)."""
@@ -333,9 +336,14 @@ class RayPool:
                                "so it was shut down")
 
     def run(self, specs: list[RunSpec]) -> Iterator[dict]:
+        if not specs:
+            return
         ray = self.ray
         cwd = os.getcwd()
-        pending = [self._task.remote(s, cwd, self._stop) for s in specs]
+        stop_path = os.path.join(os.path.dirname(os.path.abspath(specs[0].out)), f".stop-{os.getpid()}")
+        os.makedirs(os.path.dirname(stop_path), exist_ok=True)
+        discard(stop_path)
+        pending = [self._task.remote(s, cwd, stop_path) for s in specs]
         try:
             while pending:  # (a timeout, so that a signal is taken within a second)
                 done, pending = ray.wait(pending, num_returns=1, timeout=1.0)
@@ -343,14 +351,17 @@ class RayPool:
                     yield ray.get(done[0])
         except BaseException:  # a signal (KeyboardInterrupt) or the consumer stopped: stop, wait, keep
             if pending:
-                self._stop_tasks(pending)
+                self._stop_tasks(pending, stop_path)
             raise
+        finally:
+            discard(stop_path)
 
-    def _stop_tasks(self, pending: list) -> None:
-        """Set the stop flag and wait for the pending tasks: each writes its run or returns ``not run``."""
+    def _stop_tasks(self, pending: list, stop_path: str) -> None:
+        """Make the stop file and wait for the pending tasks: each writes its run or returns ``not run``."""
         ray = self.ray
         log.warning("stopping the batch: %d Ray task(s) write their runs' folders first", len(pending))
-        ray.get(self._stop.set.remote())
+        with open(stop_path, "w") as fh:
+            fh.write(f"{os.getpid()}\n")
         ready, left = ray.wait(pending, num_returns=len(pending), timeout=STOP_WAIT_S)
         for ref in ready:
             try:
@@ -364,27 +375,11 @@ class RayPool:
         self.ray.shutdown()
 
 
-class _StopFlag:
-    """A Ray actor: the batch's stop flag, polled by its tasks."""
-
-    def __init__(self) -> None:
-        self.stopped = False
-
-    def set(self) -> bool:
-        self.stopped = True
-        return True
-
-    def get(self) -> bool:
-        return self.stopped
-
-
-def _ray_execute(spec: RunSpec, cwd: str, stop) -> dict:
+def _ray_execute(spec: RunSpec, cwd: str, stop_path: str) -> dict:
     """A Ray task: :func:`execute` from the driver's working folder (relative paths hold),
-    stopping when the batch's stop flag is set."""
-    import ray
-
+    stopping once the batch's stop file exists."""
     os.chdir(cwd)
-    return execute(spec, True, {**os.environ, **ONE_THREAD}, should_stop=lambda: ray.get(stop.get.remote()))
+    return execute(spec, True, {**os.environ, **ONE_THREAD}, should_stop=lambda: os.path.exists(stop_path))
 
 
 def _current_signal_handlers() -> dict:

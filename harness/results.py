@@ -242,7 +242,9 @@ class RunGuard:
             self.status = "fell" if self.fell else "completed"
             return False
         if issubclass(exc_type, KeyboardInterrupt):
-            self.status, self.message = "interrupted", str(exc) or "KeyboardInterrupt"
+            signum = _STOP[0]
+            self.status = "interrupted"
+            self.message = str(exc) or (_signal_name(signum) if signum is not None else "KeyboardInterrupt")
             log.warning("run interrupted (%s): writing the results so far", self.message)
             return True
         if issubclass(exc_type, Exception):

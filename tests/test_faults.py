@@ -44,7 +44,8 @@ def wait_for_line(proc: subprocess.Popen, prefix: str, limit_s: float = 600.0) -
 
 def load_results(out: str) -> tuple[dict, dict]:
     """summary.json and timeseries.npz of a result folder (which must also hold plot.png)."""
-    files = sorted(f for f in os.listdir(out) if not f.startswith(".") and os.path.isfile(os.path.join(out, f)))
+    files = sorted(f for f in os.listdir(out) if not f.startswith(".") and os.path.isfile(os.path.join(out, f))
+                   and f != "batch.json")  # (an experiment's folder is a batch: its manifest)
     assert files == ["plot.png", "summary.json", "timeseries.npz"]  # and no temporary file left
     with open(os.path.join(out, "summary.json")) as fh:
         summary = json.load(fh)
@@ -360,7 +361,52 @@ BAD = [  # (script, arguments, what the one line must say)
     ("replay", ["A_FILE"], "RUN_DIR"),
     ("replay", ["TRUNCATED_NPZ"], "RUN_DIR"),
     ("replay", ["EMPTY_RUN", "--hold", "inf"], "--hold"),
+    # issue #27: values that load a model and then overflow, flood or are ignored
+    ("walk", ["--duration", "1e300"], "--duration"),
+    ("walk", ["--duration", "100001"], "--duration"),
+    ("walk", ["--profile", "0:0:1e300"], "--profile"),
+    ("walk", ["--push", "40:0:1e300:0.2"], "--push"),
+    ("walk", ["--T", "1e-9"], "--T"),
+    ("walk", ["--T", "5"], "--T"),
+    ("walk", ["--z0", "5"], "--z0"),
+    ("walk", ["--z0", "0.1"], "--z0"),
+    ("walk", ["--seed", "4294967296"], "--seed"),
+    ("walk", ["--plant-seed", "4294967296"], "--plant-seed"),
+    ("walk", ["--plant-factors", "foo"], "--plant-seed"),
+    ("walk", ["--plant-scale", "2"], "--plant-seed"),
+    ("walk", ["--plant-seed", "1", "--plant-scale", "1000"], "--plant-scale"),
+    ("walk", ["--viz", "garbage"], "--viz"),
+    ("walk", ["--viz", "tcp://127.0.0.1:99999"], "--viz"),
+    ("path", ["--path", "FAR_CSV"], "--path"),
+    ("path", ["--duration", "1e300"], "--duration"),
+    ("stand", ["--seed", "99999999999"], "--seed"),
+    ("stand", ["--robot", "NOT_XML.toml"], "not XML"),
+    ("stand", ["--viz", "garbage"], "--viz"),
+    ("experiment", ["e4", "--jobs", "100000", "--duration", "1"], "--jobs"),
+    ("experiment", ["e4", "--plant-factors", "mass"], "--plant-seed"),
+    ("sweep", ["--jobs", "100000"], "--jobs"),
+    ("sweep", ["--plant-scale", "1000"], "--plant-scale"),
+    ("sweep", ["--first-plant", "4294967295", "--plants", "2"], "2^32"),
+    ("sweep", ["--ray", "127.0.0.1:1"], "no Ray cluster answers"),
+    ("replay", ["EMPTY_RUN", "--hold", "1e300"], "--hold"),
+    ("replay", ["EMPTY_RUN", "--viz", "garbage"], "--viz"),
 ]
+
+
+def not_xml_spec(folder) -> str:
+    """A robot spec TOML (the Go2's) whose URDF is not XML."""
+    from robots import go2
+
+    (folder / "not-xml.urdf").write_text("this is not XML\n")
+    lines = ['name = "notxml"', 'urdf = "not-xml.urdf"', 'base = "base"', 'visuals = "collision"',
+             'leg_links = ["*_hip", "*_thigh", "*_calf", "*_foot"]']
+    for leg in go2.LEGS:
+        lines += ["[[feet]]", f'name = "{leg}"', f'body = "{leg}_foot"', f"points = [[0.0, 0.0, {-go2.FOOT_BOTTOM}]]",
+                  f"radius = {go2.FOOT_RADIUS}"]
+    lines += ["[stand]", f"height = {go2.STAND_HEIGHT}", "[stand.angles]"]
+    lines += [f"{j} = {a}" for j, a in go2.STAND_ANGLES.items()]
+    (folder / "NOT_XML.toml").write_text("\n".join(lines) + "\n")
+    return str(folder / "NOT_XML.toml")
 
 
 def test_bad_options_are_one_line_and_exit_status_2(tmp_path):
@@ -368,6 +414,8 @@ def test_bad_options_are_one_line_and_exit_status_2(tmp_path):
     np.savez(tmp_path / "full.npz", t=np.arange(100.0), q=np.zeros((100, 31)))
     (tmp_path / "TRUNCATED_NPZ").write_bytes((tmp_path / "full.npz").read_bytes()[:300])
     (tmp_path / "EMPTY_RUN").mkdir()
+    (tmp_path / "FAR_CSV").write_text("0,0\n1e300,0\n")
+    not_xml_spec(tmp_path)
     pending = list(BAD)
     failures = []
     while pending:  # two at a time (the machine has two cores)
