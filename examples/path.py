@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
 from harness.cli import (CONTROLLERS, add_plant_arguments, parser, plant_draw, plant_options, positive_float, refuse,
                          setup_logging)
-from harness.recorder import TimeSeries
+
+import numpy as np  # noqa: E402  (after harness.cli: a Ctrl-C while numpy imports is one line)
+
+from harness.recorder import TimeSeries  # noqa: E402
 from harness.results import RunGuard, WallClock, close_all, exit_status, finish, finish_early, release_folder, run_dir
 
 PATHS = ("square", "figure8")

@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.ray is not None:
         if importlib.util.find_spec("ray") is None:  # (not imported here: RayPool sets Ray up first)
             p.error("--ray needs Ray: pip install 'stepwise[ray]' (or pip install ray)")
-        if args.ray != "__local_mode__":
+        if args.ray != "__local_mode__":  # an address that does not answer: refused now, in seconds
             try:
                 check_ray_address(args.ray)
             except RuntimeError as err:

@@ -405,9 +405,18 @@ def _is_loopback(ip: str) -> bool:
 
 
 def check_ray_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
-    """Raise RuntimeError (one line) unless ``address`` (``host:port`` or ``ray://host:port``;
-    ``auto`` is left to Ray) accepts a TCP connection within ``timeout_s``."""
+    """Raise RuntimeError (one line) unless ``address`` (``host:port``, ``ray://host:port``, or
+    ``auto``: ``$RAY_ADDRESS`` or the instance ``ray start`` recorded on this machine) accepts a
+    TCP connection within ``timeout_s``."""
     if address == "auto":
+        found = os.environ.get("RAY_ADDRESS") or _recorded_ray_address()
+        if not found:
+            raise RuntimeError("--ray auto: no Ray instance is recorded on this machine (start one with "
+                               "'ray start --head', or give its address; --ray alone starts a private one)")
+        try:
+            check_ray_address(found, timeout_s)
+        except RuntimeError as err:
+            raise RuntimeError(f"--ray auto ({found}): {str(err).split(': ', 1)[1]}") from None
         return
     hostport = address.split("://", 1)[1] if "://" in address else address
     host, sep, port = hostport.rstrip("/").rpartition(":")
@@ -419,6 +428,16 @@ def check_ray_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Non
     except OSError as err:
         why = f"no answer within {timeout_s:g} s" if isinstance(err, socket.timeout) else (err.strerror or str(err))
         raise RuntimeError(f"--ray {address}: no Ray cluster answers there ({why})") from None
+
+
+def _recorded_ray_address() -> str | None:
+    """The address of the Ray instance ``ray start`` recorded on this machine (None: none)."""
+    path = os.path.join(os.environ.get("RAY_TMPDIR", "/tmp"), "ray", "ray_current_cluster")
+    try:
+        with open(path) as fh:
+            return fh.read().strip() or None
+    except OSError:
+        return None
 
 
 def _process_tree(root: int) -> list[int]:

@@ -356,10 +356,22 @@ def setup_logging() -> None:
             atexit.register(repeat.flush)
 
 
+def _caused_by_interrupt(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is a KeyboardInterrupt or came from one (an import that a Ctrl-C broke
+    raises ImportError or RuntimeError from it)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def _interrupt_hook(exc_type, exc, tb) -> None:
-    """``sys.excepthook``: an uncaught KeyboardInterrupt is one line (a Ctrl-C before a run
-    took its signals); anything else goes to the previous hook."""
-    if issubclass(exc_type, KeyboardInterrupt):
+    """``sys.excepthook``: an uncaught KeyboardInterrupt, or an error it caused, is one line (a
+    Ctrl-C before a run took its signals); anything else goes to the previous hook."""
+    if _caused_by_interrupt(exc):
         sys.stderr.write("interrupted (Ctrl-C)\n")
         sys.stderr.flush()
         return

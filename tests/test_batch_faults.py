@@ -220,7 +220,8 @@ def test_ctrl_c_while_the_script_starts_is_one_line(tmp_path):
     """SIGINT from the script's first line on (``harness.cli`` imported; before that, about
     0.1 s, Python starts and imports its site packages, and a Ctrl-C there is Python's), while
     the modules import and the command line is read: at most one line, no traceback."""
-    for name, delay in (("walk", 0.0), ("walk", 0.05), ("stand", 0.0), ("sweep", 0.1), ("experiment", 0.0)):
+    for name, delay in (("walk", 0.0), ("walk", 0.05), ("stand", 0.0), ("path", 0.0), ("sweep", 0.1),
+                        ("experiment", 0.0)):
         args = ["e4"] if name == "experiment" else []
         proc = subprocess.Popen([sys.executable, "-X", "importtime", script_path(name), *args, "--duration", "1",
                                  "--out", str(tmp_path / name)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
