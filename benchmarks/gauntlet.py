@@ -10,7 +10,8 @@ Each run is a child process running an example script (harness.batch: ``examples
 --controller C --backend B ... --out DIR/runs/<name>``, ``examples/path.py`` for the square),
 so the gauntlet is resumable: a run whose folder holds a finished summary.json is not run
 again, and a gauntlet stopped part way continues where it stopped with the same ``--out``
-(a folder that ran with other arguments is refused). The scenarios (``--only`` picks some):
+(a folder made with another form or ``--duration``, or whose runs had other arguments, is
+refused; ``--overwrite`` starts afresh). The scenarios (``--only`` picks some):
 
 full (the gauntlet that accepts a change):
     e1          nominal E1, the preset's profile, three controllers, MuJoCo and PyBullet
@@ -83,6 +84,11 @@ from dataclasses import dataclass  # noqa: E402
 import numpy as np  # noqa: E402
 
 from harness.batch import LocalPool, RayPool, RunSpec, run_all  # noqa: E402
+
+try:  # batch folders with a manifest (harness.batch of 2026-12-17 on; older checkouts: no manifest)
+    from harness.batch import code_version, open_batch  # noqa: E402
+except ImportError:  # (a baseline taken from a worktree of an older commit)
+    code_version = open_batch = None
 from harness.cli import CONTROLLERS  # noqa: E402
 from harness.experiments import experiment_runs, run_metrics  # noqa: E402
 from harness.quality import QUALITY_KEYS, quality_median  # noqa: E402
@@ -280,7 +286,7 @@ def group_row(key: tuple[str, str, str], records: list[dict], description: str =
     extras = [run_extras(r) for r in pool]
     row = {
         "scenario": scenario, "controller": controller, "engine": engine, "description": description,
-        "runs": len(valid), "falls": len(fell), "errors": len(records) - len(valid),
+        "runs": len(valid), "falls": len(fell), "errors": sum(r.get("status") == "error" for r in records),
         "worst_error": max((e for e in (worst_plateau_error(r) for r in pool) if e is not None), default=None),
         "quality_median": quality_median([r.get("quality") for r in pool]), "quality_from": source,
         "fell_runs": [{"run": r["labels"]["run"], "sim_time_s": r.get("sim_time_s")} for r in fell],
@@ -549,8 +555,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--only", nargs="+", default=None, metavar="SCENARIO", help="run only these scenarios")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="(tests) cap each run at S simulated seconds: a smoke run, not comparable to a baseline")
+    p.add_argument("--overwrite", action="store_true", help="empty --out and start afresh (default: resume it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
+    args.example = "gauntlet"  # (the batch folder's kind and default name)
     names = scenario_names(args.quick)
     if args.only:
         unknown = [n for n in args.only if n not in names]
@@ -630,7 +638,7 @@ def make_report(args: argparse.Namespace, records: list[dict], scenarios: list[S
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "duration": args.duration, "scenarios_run": [s.name for s in scenarios],
         "runs_planned": len(specs), "runs_done": sum(r.get("status") in FINAL_STATUSES for r in records),
-        "runs_errored": sum(r.get("status") not in FINAL_STATUSES for r in records),
+        "runs_errored": sum(r.get("status") == "error" for r in records),
         "wall_time_s": wall, "runs_wall_time_s": float(sum(r.get("wall_time_s") or 0.0 for r in records)),
         "status": "interrupted" if stopped else "completed",
         "baseline": None if baseline is None else {"path": os.path.relpath(base_path, REPO) if base_path.startswith(REPO)
@@ -663,10 +671,26 @@ def print_report(report: dict) -> None:
             print(f"  ERROR {r['scenario']} / {fr['run']}: {fr['status']}: {fr.get('message')}  replay: {fr['replay']}")
 
 
+def open_folder(args: argparse.Namespace) -> str:
+    """Take the gauntlet folder: a harness.batch folder with its manifest (the form and
+    ``--duration`` must match to resume; the scenarios and code versions are recorded), or a
+    plain folder with an older harness.batch."""
+    if open_batch is None:
+        if args.overwrite and os.path.isdir(os.path.join(args.out, "runs")):
+            import shutil
+
+            shutil.rmtree(os.path.join(args.out, "runs"))
+        os.makedirs(args.out, exist_ok=True)
+        return os.path.abspath(args.out)
+    options = {"quick": args.quick, "duration": args.duration}
+    extent = {"scenarios": args.only or scenario_names(args.quick), "code_versions": [code_version()]}
+    return os.path.abspath(open_batch(args, "gauntlet", options, extent=extent, owned=("runs", "user-plant"),
+                                      extra=("report.json", "report.md")))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
+    out = open_folder(args)
     scenarios = selected_scenarios(args, out)
     specs = make_specs(scenarios, out, args.duration)
     stale = stale_runs(specs)
@@ -684,7 +708,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n-> {os.path.join(out, 'report.json')}, {os.path.join(out, 'report.md')}")
     if stopped:
         return EXIT_STOPPED
-    return EXIT_ERRORS if report["runs_errored"] or len(records) < len(specs) else 0
+    return EXIT_ERRORS if report["runs_errored"] or report["runs_done"] < len(specs) else 0
 
 
 if __name__ == "__main__":

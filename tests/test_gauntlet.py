@@ -194,7 +194,8 @@ def test_bad_options_are_one_line_and_exit_2(tmp_path):
 # ---------------------------------------------------------------- end to end
 def test_one_tiny_scenario_end_to_end_and_resumed(tmp_path):
     """``--quick --only e5-fx50 --duration 4``: one 4 s walk.py run (about 20 s; quality over its last second), a report, a flag
-    against a synthetic baseline, then the same command again resumes (runs nothing)."""
+    against a synthetic baseline, then the same command again resumes (runs nothing), and the
+    folder refuses a resume with another ``--duration`` (its batch manifest)."""
     base = tmp_path / "base.json"
     base_row = {**row(scenario="e5-fx50", worst=None, com_height_error_rms_m=0.0, com_height_error_max_m=0.0),
                 "runs": 1, "falls": 0, "drift_m_per_s": {}}
@@ -222,3 +223,6 @@ def test_one_tiny_scenario_end_to_end_and_resumed(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and summary.stat().st_mtime == stamp    # resumed: the run is not repeated
     assert json.loads((out / "report.json").read_text())["scenarios"][0]["quality_median"] == entry["quality_median"]
+    other = subprocess.run([*cmd[:cmd.index("--duration")], "--duration", "5", *cmd[cmd.index("--duration") + 2:]],
+                           capture_output=True, text=True, timeout=120)
+    assert other.returncode == 2 and "duration" in other.stderr and len(other.stderr.strip().splitlines()) == 1
