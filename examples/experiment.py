@@ -23,8 +23,8 @@ from __future__ import annotations
 import os
 import sys
 
-from harness.cli import (CONTROLLERS, add_plant_arguments, nonnegative_float, parser, plant_draw, plant_options,
-                         positive_float, positive_int, setup_logging)
+from harness.cli import (CONTROLLERS, add_plant_arguments, bounded_float, nonnegative_float, parser, plant_draw,
+                         plant_options, positive_int, setup_logging)
 
 import numpy as np  # noqa: E402
 
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> dict:
                    help="stepping controllers to compare (default: all)")
     p.add_argument("--forces", nargs="+", type=nonnegative_float, default=[25.0, 50.0, 75.0, 100.0],
                    help="E5 drag forces, N (lateral runs up to 50 N)")
-    p.add_argument("--gammas", nargs="+", type=positive_float, default=[0.05, 0.2, 0.5, 1.0],
+    p.add_argument("--gammas", nargs="+", type=bounded_float(0.0, 10.0, low_open=True), default=[0.05, 0.2, 0.5, 1.0],
                    help="E7 adaptation gains")
     p.add_argument("--jobs", type=positive_int, default=1, help="runs in parallel (no --viz then)")
     add_plant_arguments(p)

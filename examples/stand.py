@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import sys
 
-from harness.cli import (add_plant_arguments, finite_float, nonnegative_float, parser, plant_draw, plant_options,
-                         positive_float, setup_logging)
+from harness.cli import (MAX_DURATION, add_plant_arguments, bounded_float, finite_float, nonnegative_float, parser,
+                         plant_draw, plant_options, setup_logging)
 
 import numpy as np  # noqa: E402  (after harness.cli: a Ctrl-C while numpy imports is one line)
 
@@ -75,10 +75,11 @@ def main(argv: list[str] | None = None) -> dict:
                spec_files=True)
     p.add_argument("--push", type=nonnegative_float, default=0.0, help="horizontal push on the pelvis, N")
     p.add_argument("--push-direction", default="x", choices=sorted(DIRECTIONS))
-    p.add_argument("--push-at", type=nonnegative_float, default=2.0, help="push start, s")
-    p.add_argument("--push-for", type=positive_float, default=0.5, help="push duration, s")
+    p.add_argument("--push-at", type=bounded_float(0.0, MAX_DURATION, " s"), default=2.0, help="push start, s")
+    p.add_argument("--push-for", type=bounded_float(0.0, MAX_DURATION, " s", low_open=True), default=0.5,
+                   help="push duration, s")
     p.add_argument("--dip", type=finite_float, default=0.0, help="lower the COM by this much and raise it back, m")
-    p.add_argument("--dip-at", type=nonnegative_float, default=1.0, help="start of the COM dip, s")
+    p.add_argument("--dip-at", type=bounded_float(0.0, MAX_DURATION, " s"), default=1.0, help="start of the COM dip, s")
     add_plant_arguments(p)
     args = p.parse_args(argv)
     check_robot(args.robot, p)

@@ -47,6 +47,17 @@ Z0_REACH = (0.5, 1.15)
 WORKER_MEMORY = 1 << 30
 #: ``--jobs`` at most this many times the CPU count
 JOBS_PER_CORE = 4
+#: ranges of the examples' own numeric options, checked after parsing: (example, dest) ->
+#: (option, low, high, unit); the values are already finite and of the right sign
+OPTION_RANGES = {
+    ("walk", "gamma"): ("--gamma", 0.0, 10.0, ""),
+    ("walk", "z_neg"): ("--z-neg", -0.2, 0.2, " m"),
+    ("walk", "accel"): ("--accel", 0.01, 20.0, " m/s^2"),
+    ("walk", "dead_zone"): ("--dead-zone", 0.0, 1.0, ""),
+    ("path", "speed"): ("--speed", 0.05, 1.5, " m/s"),
+    ("path", "yaw_rate"): ("--yaw-rate", 0.05, 2.0, " rad/s"),
+    ("path", "lookahead"): ("--lookahead", 0.05, 5.0, " m"),
+}
 _VIZ_URL = re.compile(r"^tcp://(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9.-]+):(\d{1,5})$")
 
 
@@ -188,10 +199,16 @@ def jobs_limit() -> tuple[int, str]:
 def check_values(ns: argparse.Namespace, p: argparse.ArgumentParser) -> None:
     """The checks that span options or need the robot, after parsing (one line, exit 2).
 
-    Acts on the options present: ``t_ssp`` (``--T``), ``z0``, ``plant_factors`` /
+    Acts on the options present: :data:`OPTION_RANGES`, ``t_ssp`` (``--T``), ``z0``, ``plant_factors`` /
     ``plant_scale`` (only with ``plant_seed``; then their defaults are filled in) and
     ``jobs``.
     """
+    example = getattr(ns, "example", None)
+    for (owner, dest), (opt, low, high, unit) in OPTION_RANGES.items():
+        value = getattr(ns, dest, None) if owner == example else None
+        for v in (value if isinstance(value, (list, tuple)) else [value]):
+            if v is not None and not low <= v <= high:
+                p.error(f"argument {opt}: must be in [{low:g}, {high:g}]{unit}, got {v:g}")
     t_ssp = getattr(ns, "t_ssp", None)
     if t_ssp is not None and not T_RANGE[0] <= t_ssp <= T_RANGE[1]:
         p.error(f"argument --T: must be in [{T_RANGE[0]:g}, {T_RANGE[1]:g}] s, got {t_ssp:g}")

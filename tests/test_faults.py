@@ -390,6 +390,9 @@ BAD = [  # (script, arguments, what the one line must say)
     ("sweep", ["--ray", "127.0.0.1:1"], "no Ray cluster answers"),
     ("replay", ["EMPTY_RUN", "--hold", "1e300"], "--hold"),
     ("replay", ["EMPTY_RUN", "--viz", "garbage"], "--viz"),
+    ("walk", ["--gamma", "1e300"], "--gamma"),
+    ("path", ["--speed", "1e-300"], "--speed"),
+    ("stand", ["--push-at", "1e300"], "--push-at"),
 ]
 
 
