@@ -59,7 +59,8 @@ figure, then the flags in words), ``DIR/report.json`` (``scenarios``: one entry 
 ``quality_median``, the extra figures, ``flags`` and the baseline row) and ``DIR/report.md``.
 Exit status 0 when every run finished (regressions included: they are printed), 1 when runs
 errored, 130 when stopped (the report then covers what finished), 2 for a bad command line.
-``--duration S`` (for tests) caps every run at S simulated seconds: a smoke test of the
+``--report-only`` runs nothing and reports the runs already finished in ``--out`` (e.g.
+against another ``--baseline``). ``--duration S`` (for tests) caps every run at S simulated seconds: a smoke test of the
 plumbing whose figures are not comparable to a baseline (run folders get a ``-dS`` suffix).
 """
 
@@ -96,7 +97,20 @@ from harness.results import FINAL_STATUSES, read_summary, write_json  # noqa: E4
 from harness.sweeps import worst_plateau_error  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-EXAMPLES = os.path.join(REPO, "examples")
+
+
+def examples_folder() -> str:
+    """The examples of the checkout whose packages are imported (a worktree on PYTHONPATH runs
+    its own scripts), else those beside this script."""
+    spec = importlib.util.find_spec("harness")
+    if spec is not None and spec.origin:
+        beside = os.path.join(os.path.dirname(os.path.dirname(spec.origin)), "examples")
+        if os.path.isfile(os.path.join(beside, "walk.py")):
+            return beside
+    return os.path.join(REPO, "examples")
+
+
+EXAMPLES = examples_folder()
 BASELINE = os.path.join(REPO, "docs", "results", "gauntlet-baseline.json")
 BASELINE_FULL = os.path.join(REPO, "docs", "results", "gauntlet-baseline-full.json")
 ENGINES = ("mujoco", "pybullet")
@@ -230,7 +244,7 @@ def write_user_plant_files(folder: str) -> tuple[str, str]:
 
     import robots
 
-    path = os.path.join(REPO, "tests", "test_user_plant.py")
+    path = os.path.join(os.path.dirname(EXAMPLES), "tests", "test_user_plant.py")  # (the checkout under test)
     spec = importlib.util.spec_from_file_location("_gauntlet_user_plant", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)  # type: ignore[union-attr]
@@ -555,6 +569,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--only", nargs="+", default=None, metavar="SCENARIO", help="run only these scenarios")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="(tests) cap each run at S simulated seconds: a smoke run, not comparable to a baseline")
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing: the report of the runs already finished in --out (against --baseline)")
     p.add_argument("--overwrite", action="store_true", help="empty --out and start afresh (default: resume it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
@@ -615,6 +631,16 @@ def run_records(specs: list[RunSpec], args: argparse.Namespace) -> tuple[list[di
         pool.close()
 
 
+def finished_records(specs: list[RunSpec]) -> list[dict]:
+    """The records of the runs already finished (``--report-only``)."""
+    records = []
+    for s in specs:
+        done = read_summary(s.out)
+        if done is not None and done.get("status") in FINAL_STATUSES:
+            records.append({**done, "labels": dict(s.labels), "out": s.out, "command": s.command()})
+    return records
+
+
 def make_report(args: argparse.Namespace, records: list[dict], scenarios: list[Scenario], specs: list[RunSpec],
                 wall: float, stopped: bool) -> dict:
     """The report of the records against the baseline (``args.baseline`` or the default)."""
@@ -631,8 +657,9 @@ def make_report(args: argparse.Namespace, records: list[dict], scenarios: list[S
                      f"{'quick' if args.quick else 'full'} one: only the {matched} rows the two forms share are compared")
     if args.duration:
         notes.append(f"--duration {args.duration:g}: every run cut short, the comparison is not meaningful")
-    if stopped:
-        notes.append("stopped before every run finished: the report covers the runs that did")
+    done = sum(r.get("status") in FINAL_STATUSES for r in records)
+    if stopped or done < len(specs):
+        notes.append(f"{done} of {len(specs)} runs finished: the report covers those")
     return {
         "quick": args.quick, "commit": commit, "dirty": dirty,
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
@@ -640,7 +667,7 @@ def make_report(args: argparse.Namespace, records: list[dict], scenarios: list[S
         "runs_planned": len(specs), "runs_done": sum(r.get("status") in FINAL_STATUSES for r in records),
         "runs_errored": sum(r.get("status") == "error" for r in records),
         "wall_time_s": wall, "runs_wall_time_s": float(sum(r.get("wall_time_s") or 0.0 for r in records)),
-        "status": "interrupted" if stopped else "completed",
+        "status": "interrupted" if stopped else "completed" if done == len(specs) else "partial",
         "baseline": None if baseline is None else {"path": os.path.relpath(base_path, REPO) if base_path.startswith(REPO)
                                                    else base_path, "quick": bool(baseline.get("quick")),
                                                    "commit": baseline.get("commit"), "date": baseline.get("date"),
@@ -674,7 +701,11 @@ def print_report(report: dict) -> None:
 def open_folder(args: argparse.Namespace) -> str:
     """Take the gauntlet folder: a harness.batch folder with its manifest (the form and
     ``--duration`` must match to resume; the scenarios and code versions are recorded), or a
-    plain folder with an older harness.batch."""
+    plain folder with an older harness.batch. ``--report-only`` reads the folder as it is."""
+    if args.report_only:
+        if not os.path.isdir(os.path.join(args.out, "runs")):
+            usage_error(f"--report-only: {args.out!r} holds no runs/ folder")
+        return os.path.abspath(args.out)
     if open_batch is None:
         if args.overwrite and os.path.isdir(os.path.join(args.out, "runs")):
             import shutil
@@ -699,7 +730,7 @@ def main(argv: list[str] | None = None) -> int:
                     "use another --out")
     print_scenarios(scenarios, specs, args.quick)
     t0 = time.perf_counter()
-    records, stopped = run_records(specs, args)
+    records, stopped = (finished_records(specs), False) if args.report_only else run_records(specs, args)
     report = make_report(args, records, scenarios, specs, time.perf_counter() - t0, stopped)
     write_json(os.path.join(out, "report.json"), report)
     with open(os.path.join(out, "report.md"), "w") as fh:
