@@ -4,11 +4,13 @@ Ray stays on loopback and stops without losing a run, a killed batch can be run 
 Ctrl-C while the script starts is one line, repeated warnings are rate-limited.
 
 The scripts run for real as child processes, with runs of a fraction of a second; the slow
-ones (a Ray instance, a killed experiment) add about 45 s on an idle 2-core machine.
+ones (three sweeps, a Ray instance, a killed experiment) take 60-70 s on the shared 2-core
+machine (load 4).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
@@ -62,6 +64,7 @@ def test_manifest_differences_name_each_option():
     assert batch.manifest_differences({}, {"seed": 1}) == ["seed: null -> 1"]
 
 
+@pytest.mark.slow
 def test_sweep_resume_with_other_run_options_is_refused_more_controllers_extend_overwrite_starts_afresh(tmp_path):
     out = str(tmp_path / "D")
     first = run_script("sweep", *ONE, "--out", out)
@@ -167,7 +170,7 @@ def test_ray_sweep_listens_on_loopback_only_and_sigterm_keeps_every_started_run(
     public = [s for s in sockets if not batch._is_loopback(s[2])]
     assert not public, public
     assert all(p != 8265 for *_, p in sockets)  # no dashboard
-    time.sleep(1.0)
+    time.sleep(0.3)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-3000:]
@@ -186,31 +189,39 @@ def test_ray_sweep_listens_on_loopback_only_and_sigterm_keeps_every_started_run(
 
 @pytest.mark.slow
 def test_rerunning_an_experiment_into_a_killed_ones_folder_works(tmp_path):
+    """SIGKILL of an experiment while its first walk loads; the same command again works (or,
+    while the killed one's walk still writes its folder, is refused in one line)."""
     out = str(tmp_path / "e4")
-    args = ["e4", "--controllers", "hlip", "--duration", "3", "--out", out]
-    proc = subprocess.Popen([sys.executable, script_path("experiment"), *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    args = ["e4", "--controllers", "hlip", "--duration", "0.3", "--out", out]
+    proc = subprocess.Popen([sys.executable, script_path("experiment"), *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    lock = os.path.join(out, "hlip", ".lock")
     deadline = time.monotonic() + 300
-    while not (line := proc.stdout.readline()).startswith("running hlip"):
-        assert time.monotonic() < deadline and (line or proc.poll() is None), proc.stderr.read()
-    proc.kill()  # SIGKILL: the experiment writes nothing; its running walk gets SIGTERM (Linux) and writes its folder
-    proc.communicate(timeout=60)
-    again = run_script("experiment", *args)
-    if again.returncode == 2:  # the killed experiment's walk still writes its folder: refused cleanly
-        assert "being written by another process" in one_line_refusal(again)
-        deadline = time.monotonic() + 120
-        while folder_in_use(os.path.join(out, "hlip")):
-            assert time.monotonic() < deadline
-            time.sleep(0.2)
-        killed = read_json(os.path.join(out, "hlip", "summary.json"))
-        assert killed["status"] == "interrupted" and killed["message"] == "SIGTERM"
-        longer = [a if a != "3" else "4" for a in args]
-        assert "duration: 3.0 -> 4.0" in one_line_refusal(run_script("experiment", *longer))
-        again = run_script("experiment", *args)
+    while not os.path.isfile(lock):  # the walk has taken its folder
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    proc.kill()  # SIGKILL: the experiment writes nothing; its walk gets SIGTERM (Linux) and writes its folder
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 120
+    while folder_in_use(os.path.join(out, "hlip")):
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    killed = read_json(os.path.join(out, "hlip", "summary.json"))
+    assert killed["status"] == "interrupted" and killed["message"] == "SIGTERM"
+    again = run_script("experiment", *args)  # the same command: the interrupted run runs again
     assert again.returncode == 0, again.stderr[-3000:]
     summary = read_json(os.path.join(out, "summary.json"))
     assert summary["status"] in ("completed", "fell") and [r["status"] for r in summary["runs"]] in (["completed"],
                                                                                                    ["fell"])
+    assert "duration: 0.3 -> 0.4" in one_line_refusal(run_script("experiment", *args[:4], "0.4", *args[5:]))
+    # a run folder another process writes now (as a killed batch's walk does for a while): refused
+    fd = os.open(os.path.join(out, "hlip", ".lock"), os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        line = one_line_refusal(run_script("experiment", *args, "--overwrite"))
+        assert "'hlip' is being written by another process" in line
+    finally:
+        os.close(fd)
 
 
 # ---------------------------------------------------------------- start-up and logging
