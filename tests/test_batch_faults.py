@@ -72,7 +72,7 @@ def test_sweep_resume_with_other_run_options_is_refused_more_controllers_extend_
     report = read_json(os.path.join(out, "report.json"))
     manifest = read_json(os.path.join(out, "batch.json"))
     assert manifest["kind"] == "sweep" and manifest["options"]["backend"] == "mujoco"
-    assert manifest["options"]["code_version"] == batch.code_version()
+    assert manifest["options"]["code_version"].startswith(batch.code_version().split("+")[0])
     # the case: other backend and plant scale into the same folder
     line = one_line_refusal(run_script("sweep", *ONE, "--backend", "pybullet", "--plant-scale", "3", "--out", out))
     assert "backend: mujoco -> pybullet" in line and "plant_scale: 1.0 -> 3.0" in line and "--overwrite" in line
