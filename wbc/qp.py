@@ -731,6 +731,7 @@ class TaskSpaceQP:
             lam = {c.name: np.zeros(c.dim) for c in self.constraints}
             res = QPResult(tau, np.zeros(self.nv), forces, False, self.solver.status, timings, lam)
         self.tau_prev[:] = tau
+        timings["expand"] = time.perf_counter() - t2
         return res
 
     def _expander(self, p: _Plan, y: np.ndarray, vdot_l: np.ndarray, P: np.ndarray, spring: np.ndarray):
