@@ -44,6 +44,10 @@ class SolverSettings:
     max_iter: int = 200
     warm_start: bool = True
     dense_backend: str = "automatic"
+    #: proximal parameters (mu_eq, mu_in) every warm-started solve starts from (None: those the
+    #: previous solve ended with, ProxQP's own warm start). The default is ProxQP's initial
+    #: (1 / default_mu_eq, 1 / default_mu_in): see :class:`ProxQPSolver`.
+    warm_mu: tuple[float, float] | None = (1e-3, 1e-1)
 
     def __post_init__(self) -> None:
         if self.dense_backend not in _BACKENDS:
@@ -52,6 +56,9 @@ class SolverSettings:
             raise ValueError(f"eps_abs must be > 0 and eps_rel >= 0, got {self.eps_abs}, {self.eps_rel}")
         if not (isinstance(self.max_iter, int) and self.max_iter > 0):
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
+        if self.warm_mu is not None and not (len(self.warm_mu) == 2 and all(
+                isinstance(m, (int, float)) and math.isfinite(m) and m > 0 for m in self.warm_mu)):
+            raise ValueError(f"warm_mu must be None or two finite numbers > 0, got {self.warm_mu!r}")
 
 
 class QPSolver:
@@ -68,10 +75,29 @@ class ProxQPSolver(QPSolver):
     """ProxQP dense, with or without box constraints; warm-started from the previous solution.
 
     The first call initialises the solver (no warm start exists yet, so none is used); a
-    size change (or boxes appearing or vanishing) re-initialises it; a warm-started solve
-    that fails is retried once from cold (counted in ``cold_retries``). Later calls pass
-    the new matrices with ``update`` (same preconditioner). The returned ``x`` is the
-    solver's own buffer: copy it to keep it past the next solve.
+    size change (or boxes appearing or vanishing) re-initialises it. Later calls pass the
+    new matrices with ``update`` (same preconditioner) and start from the previous solution
+    with the proximal parameters ``settings.warm_mu``. The returned ``x`` is the solver's
+    own buffer: copy it to keep it past the next solve.
+
+    **Why warm_mu.** ProxQP's warm start also keeps the previous solve's proximal parameters
+    ``mu_eq, mu_in``. Tick after tick its BCL drives them to their floor (``mu_min_eq =
+    1e-9``, ``mu_min_in = 1e-8``); a QP whose active set then changes is solved with almost no
+    proximal regularisation of this badly scaled problem (regularisation weights 1e-8 next to
+    inertias of 30 kg and forces of 500 N). Its iterates jump: within 1-3 iterations the dual
+    step passes ProxQP's relative infeasibility test (a false ``PRIMAL_INFEASIBLE``), or the
+    primal residual stalls at 1e-1 for 200 outer iterations (``MAX_ITER_REACHED``, 25-250 ms).
+    Every one of those QPs solves in 6-9 iterations from cold. Measured on 3,500 consecutive
+    walking QPs of Cassie (E1 start, MuJoCo) replayed warm-started: ProxQP's own parameters 4
+    false infeasibilities and 215 max-iteration stalls (with ``eps_primal_inf`` 1e-8 instead
+    of 1e-4: 4 stalls left; a larger ``mu_min``: slower and still stalling); every solve
+    restarting from (1e-3, 1e-1): none, 3.84 iterations on average (at most 13); from
+    (1e-5, 1e-3): none, 2.38 (about 15 % less solve time, but the equilibrium and standing
+    QPs, whose spring and loop forces are nearly undetermined at weight 1e-8, then pick
+    another optimum within tolerance: torques differ by up to 5 N m from the first tick).
+    (1e-3, 1e-1) is what ProxQP starts from and keeps while the BCL does not lower it, so a
+    run is the same as before until its first collapse (about 2 s into a Cassie walk). A
+    warm-started solve that still fails is retried once from cold (``cold_retries``).
     """
 
     def __init__(self, settings: SolverSettings | None = None) -> None:
@@ -114,10 +140,13 @@ class ProxQPSolver(QPSolver):
         if qp is None or dims != self._dims:
             self._init(dims, H, g, A, b, C, l, u, l_box, u_box)
             qp = self._qp
-        elif box:
-            qp.update(H, g, A, b, C, l, u, l_box, u_box, update_preconditioner=False)
         else:
-            qp.update(H, g, A, b, C, l, u, update_preconditioner=False)
+            mu = self.settings.warm_mu if self._guess == _WARM else None
+            kw = {} if mu is None else {"mu_eq": mu[0], "mu_in": mu[1]}
+            if box:
+                qp.update(H, g, A, b, C, l, u, l_box, u_box, update_preconditioner=False, **kw)
+            else:
+                qp.update(H, g, A, b, C, l, u, update_preconditioner=False, **kw)
         qp.solve()
         res = qp.results
         info = res.info
