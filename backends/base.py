@@ -208,10 +208,17 @@ class Backend(ABC):
         self._saturation_count = 0
         self._closed = False
         self._com_data = None  # Pinocchio data of com() (made on first use)
+        # the engine's state is read once per physics step: (resets, sim steps) of the cached read
+        self._n_resets = 0
+        self._state_key: tuple[int, int] | None = None
+        self._state_qv: tuple[np.ndarray, np.ndarray] | None = None
+        self._no_force = np.zeros(3)
+        self._no_force.flags.writeable = False
         # plant error on actuation and measurement (a randomized plant, see robots.randomize)
         plant = getattr(robot, "plant", None)
         self.plant = plant
         self._strength = np.ones(self.nu) if plant is None else plant.motor_strength_array(self.nu)
+        self._strength_flag = bool(np.any(self._strength != 1.0))  # x * 1.0 == x: skipped when all ones
         self._latency = 0 if plant is None else int(plant.latency_ticks)
         self._torque_queue: deque = deque()
         self._noise_seed = None if plant is None else [int(plant.seed), 1001]
@@ -284,6 +291,8 @@ class Backend(ABC):
         if self.config.fixed_base and np.any(v[:6] != 0.0):
             raise ValueError(f"fixed_base: the base velocity v[:6] must be zero, got {v[:6]}")
         self._n_sim_steps = 0
+        self._n_resets += 1
+        self._state_key = None
         self._applied_torque = np.zeros(self.nu)
         self._applied_force = np.zeros(3)
         self._saturated = np.zeros(self.nu, dtype=bool)
@@ -291,6 +300,7 @@ class Backend(ABC):
         self._torque_queue = deque(np.zeros(self.nu) for _ in range(self._latency))
         self._noise_rng = np.random.default_rng(self._noise_seed)
         self._engine_reset(q, v)
+        self._state_key = None  # (a read during the engine's reset is not the state it left)
         log.debug("%s: reset at base %s", self.name, q[:3])
 
     def step(self, tau: np.ndarray) -> None:
@@ -302,18 +312,22 @@ class Backend(ABC):
         held constant.
         """
         self._check_open()
-        tau = self._check_vector(tau, self.nu, "tau")
-        clipped = np.clip(tau, -self.torque_limit, self.torque_limit)
+        tau = self._check_torque(tau)
+        lim = self.torque_limit
+        clipped = np.minimum(tau, lim)
+        np.maximum(clipped, -lim, out=clipped)
         self._saturated = clipped != tau
-        n_sat = int(self._saturated.sum())
+        n_sat = int(np.count_nonzero(self._saturated))
         if n_sat:
             self._saturation_count += n_sat
             log.debug("%s t=%.4f: %d torque(s) saturated", self.name, self.time, n_sat)
         if self._latency:
             self._torque_queue.append(clipped)
             clipped = self._torque_queue.popleft()
-        clipped = clipped * self._strength
+        if self._strength_flag:
+            clipped = clipped * self._strength
         self._applied_torque = clipped
+        self._state_key = None
         for _ in range(self._substeps):
             force = self._current_force(self.time)
             self._applied_force = force
@@ -321,10 +335,18 @@ class Backend(ABC):
             self._n_sim_steps += 1
 
     def state(self) -> State:
-        """The true state (Pinocchio conventions), as a fresh :class:`State`."""
+        """The true state (Pinocchio conventions), as a fresh :class:`State` (fresh arrays).
+
+        The engine is read once per physics step: the true state after a tick's step and the
+        next tick's measured state come from one ``_engine_state`` call.
+        """
         self._check_open()
-        q, v = self._engine_state()
-        return State(self.time, q, v)
+        key = (self._n_resets, self._n_sim_steps)
+        if self._state_key != key:
+            self._state_qv = self._engine_state()
+            self._state_key = key
+        q, v = self._state_qv
+        return State(self.time, q.copy(), v.copy())
 
     def set_sensor_noise(self, q_std: float, v_std: float, seed: int) -> None:
         """White Gaussian noise on what :meth:`measured_state` reports: std ``q_std`` on every
@@ -462,12 +484,21 @@ class Backend(ABC):
     # ------------------------------------------------------------------ helpers
     def _current_force(self, t: float) -> np.ndarray:
         if self._force_profile is None:
-            return np.zeros(3)
+            return self._no_force  # read-only zeros
         return as_vector3(self._force_profile(t), f"external force at t={t:.6g} s")
 
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError(f"{self.name} backend is closed")
+
+    def _check_torque(self, tau) -> np.ndarray:
+        """tau as a fresh (nu,) float array; the full check (naming the fault) only when the
+        cheap one fails: a float64 (nu,) array whose squared norm is finite."""
+        if type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (self.nu,):
+            s = float(tau @ tau)
+            if s - s == 0.0:  # finite (an inf or NaN entry makes it NaN; |tau| > 1e154: full check)
+                return tau.copy()
+        return self._check_vector(tau, self.nu, "tau")
 
     @staticmethod
     def _check_vector(x, n: int, what: str) -> np.ndarray:

@@ -92,6 +92,7 @@ class MujocoBackend(Backend):
             self._contact_geom[gid] = c.name
         self._geom_body = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(b)) or "world" for b in m.geom_bodyid]
         self._f6 = np.zeros(6)
+        self._f6_rows = np.zeros((16, 6))  # mj_contactForce output of each floor contact (grown on demand)
         self._base_pose = np.array(robot.q_stand[:7], dtype=float)
         log.info("mujoco backend: %s, nq %d, nv %d, dt %g s x %d, slope %g rad about %s, fixed base %s",
                  robot.name, m.nq, m.nv, config.sim_dt, self._substeps, config.slope, config.slope_axis,
@@ -156,20 +157,33 @@ class MujocoBackend(Backend):
 
     def _engine_floor_contacts(self) -> list[FloorContact]:
         m, d = self.model, self.data
-        out = []
-        for i in range(d.ncon):
-            g1, g2 = d.contact.geom1[i], d.contact.geom2[i]
-            if g1 == self._floor_id:
-                geom, sign = int(g2), 1.0   # the frame normal points from geom1 (floor) to geom2
-            elif g2 == self._floor_id:
-                geom, sign = int(g1), -1.0
-            else:
-                continue
-            mujoco.mj_contactForce(m, d, i, self._f6)   # in the contact frame, on geom2
-            frame = d.contact.frame[i].reshape(3, 3)
-            out.append(FloorContact(self._geom_body[geom], self._contact_geom.get(geom), d.contact.pos[i].copy(),
-                                    sign * frame[0], float(self._f6[0]), sign * (frame.T @ self._f6[:3])))
-        return out
+        if d.ncon == 0:
+            return []
+        con = d.contact  # one wrapper: its fields are (ncon, ...) arrays (an element access costs a wrapper each)
+        g1, g2 = con.geom1, con.geom2
+        floor = self._floor_id
+        hits = np.flatnonzero((g1 == floor) | (g2 == floor)).tolist()
+        if not hits:
+            return []
+        k = len(hits)
+        rows = getattr(self, "_f6_rows", None)  # (a subclass may build its own state without it)
+        if rows is None or len(rows) < k:
+            rows = self._f6_rows = np.zeros((max(k, 16), 6))
+        f6 = rows[:k]
+        for r, i in enumerate(hits):
+            mujoco.mj_contactForce(m, d, i, f6[r])   # in the contact frame, on geom2
+        idx = np.array(hits)
+        on_floor = g1[idx] == floor                  # the frame normal points from geom1 (floor) to geom2
+        geoms = np.where(on_floor, g2[idx], g1[idx]).tolist()
+        sign = np.where(on_floor, 1.0, -1.0)[:, None]
+        frames = con.frame[idx].reshape(k, 3, 3)
+        normals = sign * frames[:, 0]
+        forces = sign * np.matmul(frames.transpose(0, 2, 1), f6[:, :3, None])[:, :, 0]
+        positions = con.pos[idx]
+        normal_forces = f6[:, 0].tolist()
+        body, point = self._geom_body, self._contact_geom
+        return [FloorContact(body[g], point.get(g), positions[r], normals[r], normal_forces[r], forces[r])
+                for r, g in enumerate(geoms)]
 
     def _engine_close(self) -> None:
         self.model = None

@@ -157,7 +157,9 @@ class Safeguards:
         """Whether ``K (2,)`` keeps the nominal S2S closed loop ``A + B K`` within ``rho_max``."""
         if not self.enabled:
             return True
-        closed = np.asarray(A_nominal) + np.outer(B_nominal, K)
+        closed = np.asarray(A_nominal, dtype=float) + np.outer(B_nominal, K)
+        if closed.shape == (2, 2):  # every touchdown validates a gain: closed form, no LAPACK call
+            return bool(spectral_radius_2x2(closed) <= self.rho_max)
         return bool(np.max(np.abs(np.linalg.eigvals(closed))) <= self.rho_max)
 
     # ------------------------------------------------------------------ 3. clean steps
@@ -183,3 +185,17 @@ class Safeguards:
         if timing_error > self.max_timing_error:
             return False, "timing"
         return True, ""
+
+
+def spectral_radius_2x2(M: np.ndarray) -> float:
+    """``max |eig(M)|`` of a real (2, 2) matrix, from its trace and determinant (plain floats:
+    about 1 us where ``np.linalg.eigvals`` costs 10-30 us). NaN entries give NaN."""
+    a, b, c, d = M.reshape(4).tolist()
+    half = 0.5 * (a + d)
+    det = a * d - b * c
+    disc = half * half - det
+    if disc >= 0.0:  # real eigenvalues half +- sqrt(disc)
+        return abs(half) + disc ** 0.5
+    if disc < 0.0:   # complex pair, |lambda|^2 = det
+        return det ** 0.5
+    return float("nan")
