@@ -30,6 +30,9 @@ def test_short_walk_tracks_velocity_mujoco(tmp_path):
     assert set(quality) == set(QUALITY_KEYS)
     assert all(quality[k] is not None for k in QUALITY_KEYS), quality
     assert 0.0 <= quality["torque_saturation_share"] <= 1.0 and quality["qp_failures"] == summary["qp_failures"]
+    # the low level holds the gait (#22's nominal targets; the low level of 8f486d5 gave 7 cm, 6.0 and 5.2 deg)
+    assert quality["com_height_error_rms_m"] <= 0.01 and quality["com_height_error_max_m"] <= 0.03, quality
+    assert quality["pelvis_roll_max_deg"] <= 4.0 and quality["pelvis_pitch_max_deg"] <= 3.0, quality
 
 
 @pytest.mark.slow
@@ -56,7 +59,7 @@ def test_profile_and_bad_arguments():
     # four fields: vx:vy:wz:seconds, mixed with three-field entries
     assert parse_profile("0:0:0.5:10,0.5:0:2") == [(0.0, 0.0, 0.5, 10.0), (0.5, 0.0, 0.0, 2.0)]
     for bad, match in (("0.5:0", "bad profile entry '0.5:0'"), ("0:0:0:0:1", "expected vx:vy:seconds or"),
-                       ("0:0:nan:1", "finite"), ("0:0:0.5:0", "duration must be > 0"),
+                       ("0:0:nan:1", "finite"), ("0:0:0.5:0", r"duration must be in \(0, 100000\] s"),
                        ("0:0:9:1", r"\|wz\| must be <= 2"), ("0:0:a:1", "expected vx:vy:seconds or")):
         with pytest.raises(ValueError, match=match):
             parse_profile(bad)

@@ -261,6 +261,15 @@ class WholeBodyController:
         """Weight of the COM task on ``axes`` (world x, y, z; default all): a number or one per axis."""
         self.com.weight[axes] = weight
 
+    def set_orientation_weights(self, base=None, swing=None) -> None:
+        """Weights (3,) per world axis (roll, pitch, yaw rows) of the base orientation task
+        (``base``) and of every swing foot's orientation task (``swing``); None leaves one as it is."""
+        if base is not None:
+            self.base_orientation.weight[:] = base
+        if swing is not None:
+            for task in self.swing_orientation.values():
+                task.weight[:] = swing
+
     def set_leg_yaw(self, targets: np.ndarray, weights: np.ndarray) -> None:
         """References (k,) rad and weights (k,) of the hip-yaw task (one entry per
         :attr:`leg_yaw_joints` item, in its order); no-op without a hip-yaw task."""

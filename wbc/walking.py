@@ -42,8 +42,21 @@ log = logging.getLogger(__name__)
 
 
 def walking_wbc_config() -> WbcConfig:
-    """QP gains for walking (COM height only: the horizontal COM is left to foot placement)."""
-    return WbcConfig(com=Gains(60.0, 12.0, 10.0), base_orientation=Gains(100.0, 15.0, 5.0), contact_kd=100.0,
+    """QP gains for walking (COM height only: the horizontal COM is left to foot placement).
+
+    Measured on Cassie, MuJoCo, E1 adaptive-state (quality over t >= 3 s, see harness.quality;
+    the hip-yaw outputs on, the base and swing-foot yaw rows off as :class:`WalkingController`
+    sets them):
+
+    * COM weight 30 (10 before): the COM height is the output the S2S model assumes constant;
+      at 10 the QP let it sit 0.7-1.2 cm above z0 (error RMS 1.2 cm); at 30, 0.5 cm; at 100,
+      0.24 cm, but the pelvis pitched more (2.4 deg against 1.6).
+    * Base orientation Kp 300 / Kd 35 (100 / 15 before): the pelvis roll and pitch the QP
+      achieves in acceleration are lost to the leg springs the controller's model holds rigid;
+      stiffer feedback halves them (roll max 4.2 -> 2.3 deg, pitch max 3.6 -> 1.6 deg). Raising
+      the weight instead (5 -> 20) changed nothing measurable: the task was met in the QP.
+    """
+    return WbcConfig(com=Gains(60.0, 12.0, 30.0), base_orientation=Gains(300.0, 35.0, 5.0), contact_kd=100.0,
                      swing_foot=Gains(300.0, 35.0, 10.0), swing_foot_orientation=Gains(50.0, 10.0, (0.05, 1.0, 0.05)),
                      posture=Gains(50.0, 10.0, 0.02), leg_yaw=Gains(200.0, 25.0, 0.2))  # weights: see WalkingConfig
 
@@ -495,6 +508,31 @@ class WalkingController:
         self.wbc.set_leg_yaw(targets, weights)
 
     # ------------------------------------------------------------------ tick
+    def _hand_yaw_to_the_hips(self) -> None:
+        """With hip-yaw outputs, the pelvis yaw and the swing foot's yaw are theirs alone (the
+        paper's output set: stance hip yaw, swing hip yaw; no pelvis or swing-foot yaw output).
+
+        The base orientation and swing-foot orientation tasks keep their roll and pitch rows;
+        their yaw rows get weight 0. Two tasks on one yaw, with other gains and other
+        measurements of it, fought in the QP: on Cassie the COM sat 6-7 cm above z0, the
+        pelvis rolled 6.4 deg and pitched 7.3 deg, 5 % of the ticks saturated a motor, and the
+        adaptive controllers fell on plants they were not built from (randomized plant 3 at
+        2.6 s). With the yaw rows off: COM 0.5 cm from z0, roll 2.3 deg, pitch 1.6 deg, no
+        saturation (E1, MuJoCo; the weights of :func:`walking_wbc_config`). Without hip-yaw
+        joints (no ``leg_yaw`` task), or with an output's weight set to 0 in the config, the
+        orientation task it would replace keeps its yaw row.
+        """
+        if self.wbc.leg_yaw is None or not self.wbc.leg_yaw.active:
+            return
+        cfg = self.config
+        base = np.broadcast_to(np.asarray(cfg.wbc.base_orientation.weight, float), (3,)).copy()
+        swing = np.broadcast_to(np.asarray(cfg.wbc.swing_foot_orientation.weight, float), (3,)).copy()
+        if cfg.stance_yaw_weight > 0:
+            base[2] = 0.0
+        if cfg.swing_yaw_weight > 0:
+            swing[2] = 0.0
+        self.wbc.set_orientation_weights(base=base, swing=swing)
+
     def s2s_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(sagittal (2,), lateral (2,)) S2S states ``[p, v]`` relative to the stance pivot."""
         ps = self.pivot_position(self.clock.stance.value)
@@ -593,6 +631,7 @@ class WalkingController:
             self._set_stance(self.clock.stance)
             self._start_step(t)
             self.wbc.set_com_weight(0.0, axes=slice(0, 2))
+            self._hand_yaw_to_the_hips()
             self._started = True
             self._t_prev = t
         # the commanded base heading turns at the commanded rate
