@@ -341,12 +341,16 @@ class Backend(ABC):
         next tick's measured state come from one ``_engine_state`` call.
         """
         self._check_open()
+        q = self._true_q()
+        return State(self.time, q.copy(), self._state_qv[1].copy())
+
+    def _true_q(self) -> np.ndarray:
+        """(nq,) the true configuration, from the once-per-step engine read (not a copy: read only)."""
         key = (self._n_resets, self._n_sim_steps)
         if self._state_key != key:
             self._state_qv = self._engine_state()
             self._state_key = key
-        q, v = self._state_qv
-        return State(self.time, q.copy(), v.copy())
+        return self._state_qv[0]
 
     def set_sensor_noise(self, q_std: float, v_std: float, seed: int) -> None:
         """White Gaussian noise on what :meth:`measured_state` reports: std ``q_std`` on every
@@ -371,7 +375,7 @@ class Backend(ABC):
         self._check_open()
         import pinocchio as pin
 
-        q, _ = self._engine_state()
+        q = self._true_q()
         if self._com_data is None:
             self._com_data = self.robot.model.createData()
         return np.array(pin.centerOfMass(self.robot.model, self._com_data, q), dtype=float)
