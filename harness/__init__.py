@@ -1,11 +1,11 @@
 """Running robots: the closed loop of an episode and everything around a run.
 
 What it holds (one small module each): the command line shared by the examples
-(:mod:`harness.cli`), the result folder, its lock, signals and atomic files
-(:mod:`harness.results`), the time-series recorder (:mod:`harness.recorder`), command
+(:mod:`harness.cli`), the result folder, its lock and signals (:mod:`harness.results`),
+atomic files (:mod:`harness.files`), the time-series recorder (:mod:`harness.recorder`), command
 sources and disturbances (:mod:`harness.commands`), per-robot gaits (:mod:`harness.gaits`),
 fall criteria (:mod:`harness.falls`), walk metrics (:mod:`harness.metrics`) and quality
-figures (:mod:`harness.quality`), the episode loop (:mod:`harness.episode`), the walk plot
+figures (:mod:`harness.quality`), what ``--seed`` perturbs (:mod:`harness.seeds`), the episode loop (:mod:`harness.episode`), the walk plot
 (:mod:`harness.plots`), the batch runner, local processes or Ray (:mod:`harness.batch`), the
 paper's E2-E7 run lists (:mod:`harness.experiments`) and the sweep report
 (:mod:`harness.sweeps`).

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .results import write_npz
+from .files import write_npz
 
 #: rows allocated for a new column (it doubles when full)
 INITIAL_ROWS = 1024

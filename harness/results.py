@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
 import os
 import signal
 import sys
@@ -28,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .cli import refuse
+from .files import discard, jsonable, temporary_path, write_json, write_npz  # noqa: F401  (part of this module's API)
 
 try:
     import fcntl
@@ -281,54 +281,6 @@ def _signals_held() -> Iterator[None]:
 def exit_status(summary: dict) -> int:
     """Process exit status of a finished run: 0 completed or fell, 1 error, 130 interrupted."""
     return {"error": 1, "interrupted": 130}.get(summary.get("status", "completed"), 0)
-
-
-def temporary_path(path: str) -> str:
-    """A temporary name next to ``path``, unique to this process and thread, same extension."""
-    root, ext = os.path.splitext(path)
-    return f"{root}.tmp{os.getpid()}-{threading.get_ident()}{ext}"
-
-
-def discard(path: str) -> None:
-    """Remove ``path`` if it exists."""
-    with contextlib.suppress(FileNotFoundError):
-        os.remove(path)
-
-
-def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
-    """Write ``arrays`` as a compressed NPZ, atomically (a temporary file renamed to ``path``)."""
-    tmp = temporary_path(path)
-    try:
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        discard(tmp)
-
-
-def jsonable(x):
-    """JSON-ready copy of x; non-finite floats become None (standard JSON has no NaN)."""
-    if isinstance(x, dict):
-        return {k: jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def write_json(path: str, data: dict) -> None:
-    """Write ``data`` as standard JSON, atomically (a temporary file renamed into place)."""
-    tmp = temporary_path(path)
-    try:
-        with open(tmp, "w") as fh:
-            json.dump(jsonable(data), fh, indent=2, allow_nan=False)
-        os.replace(tmp, path)
-    finally:
-        discard(tmp)
 
 
 def read_summary(out: str) -> dict | None:
