@@ -46,9 +46,14 @@ ROBOT_GAITS = {
     # G1: COM 0.69 m standing; z0 = 0.66 keeps the knees bent at the longest step. T = 0.4 s:
     # lambda T = sqrt(g / z0) T = 1.54 (Cassie 1.08), the 0.8 m/s plateau then asks 0.32 m steps
     # of a 0.6 m leg. Flat feet: the stance ankle keeps its torque, bounded by the sole's CoP
-    # limits (FlatContact), so the S2S origin is the sole centre. Feet 0.24 m apart.
+    # limits (FlatContact), so the S2S origin is the sole centre. Feet 0.24 m apart. The pelvis
+    # and swing-foot orientation tasks keep their yaw rows beside the hip-yaw outputs
+    # (hip_yaw_owns_yaw=False): with the handover the G1 fell at 3.2 s of --profile
+    # 0:0:4,0.4:0:8 (MuJoCo, adaptive-state), without it at 6.2 s; it falls either way (its
+    # waist roll and pitch motors, 35 N m, saturate on 20-80 % of the ticks).
     "g1": Gait(t_ssp=0.4, z0=0.66, profile="0:0:10,0.4:0:10,0.8:0:10,0:0.3:10", fall_height=0.45,
-               config=dict(zero_stance_ankle_torque=False, step_width=0.24, z_max=0.1, launch_offset=0.04)),
+               config=dict(zero_stance_ankle_torque=False, step_width=0.24, z_max=0.1, launch_offset=0.04,
+                           hip_yaw_owns_yaw=False)),
     # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
     # feet: no ankle torque to zero (the nearest motor is the knee). It weighs 12 N: touchdown
     # at 3 N. Speeds scaled by leg length (0.4 / 0.9 of Cassie's). Two points span no support

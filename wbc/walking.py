@@ -110,6 +110,9 @@ class WalkingConfig:
     # their weights in the QP (the task's gains come from wbc.leg_yaw)
     stance_yaw_weight: float = 0.2
     swing_yaw_weight: float = 0.5
+    # The hip-yaw outputs replace the yaw rows of the base and swing-foot orientation tasks
+    # (see WalkingController._hand_yaw_to_the_hips); False keeps both on each yaw.
+    hip_yaw_owns_yaw: bool = True
     zero_stance_ankle_torque: bool = True
     first_stance: str = "left"
     settle_time: float = 0.5
@@ -522,9 +525,9 @@ class WalkingController:
         joints (no ``leg_yaw`` task), or with an output's weight set to 0 in the config, the
         orientation task it would replace keeps its yaw row.
         """
-        if self.wbc.leg_yaw is None or not self.wbc.leg_yaw.active:
-            return
         cfg = self.config
+        if self.wbc.leg_yaw is None or not self.wbc.leg_yaw.active or not cfg.hip_yaw_owns_yaw:
+            return
         base = np.broadcast_to(np.asarray(cfg.wbc.base_orientation.weight, float), (3,)).copy()
         swing = np.broadcast_to(np.asarray(cfg.wbc.swing_foot_orientation.weight, float), (3,)).copy()
         if cfg.stance_yaw_weight > 0:
