@@ -88,10 +88,9 @@ class PybulletBackend(Backend):
             raise
         self.reset()
 
-    def _build(self, robot, config: SimConfig, urdf_path: str, solver_iterations: int) -> None:
-        """Populate the physics client: floor, robot, motors off, rotors, loops, snapshot."""
+    def _build_world(self, config: SimConfig, solver_iterations: int) -> None:
+        """Time step, gravity, solver settings and the (possibly tilted) floor of the client."""
         cid = self.client
-        plant = self.plant
         pb.setTimeStep(config.sim_dt, physicsClientId=cid)
         pb.setGravity(*config.gravity_vector, physicsClientId=cid)
         pb.setPhysicsEngineParameter(numSubSteps=0, numSolverIterations=solver_iterations,
@@ -101,6 +100,12 @@ class PybulletBackend(Backend):
                                         baseOrientation=list(config.floor_quat_xyzw), physicsClientId=cid)
         pb.changeDynamics(self.floor, -1, lateralFriction=config.friction, restitution=0.0, rollingFriction=0.0,
                           spinningFriction=0.0, physicsClientId=cid)
+
+    def _build(self, robot, config: SimConfig, urdf_path: str, solver_iterations: int) -> None:
+        """Populate the physics client: floor, robot, motors off, rotors, loops, snapshot."""
+        cid = self.client
+        plant = self.plant
+        self._build_world(config, solver_iterations)
         q0 = robot.q_stand
         self.body = pb.loadURDF(urdf_path, basePosition=list(q0[:3]), baseOrientation=list(q0[3:7]),
                                 useFixedBase=bool(config.fixed_base),

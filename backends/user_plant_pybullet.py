@@ -125,15 +125,7 @@ class UserPlantPybulletBackend(PybulletBackend):
 
     def _build(self, robot, config: SimConfig, urdf_path: str, solver_iterations: int) -> None:
         cid, pm = self.client, self.plant_map
-        pb.setTimeStep(config.sim_dt, physicsClientId=cid)
-        pb.setGravity(*config.gravity_vector, physicsClientId=cid)
-        pb.setPhysicsEngineParameter(numSubSteps=0, numSolverIterations=solver_iterations,
-                                     deterministicOverlappingPairs=1, physicsClientId=cid)
-        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
-        self.floor = pb.createMultiBody(0.0, plane, basePosition=[0, 0, 0],
-                                        baseOrientation=list(config.floor_quat_xyzw), physicsClientId=cid)
-        pb.changeDynamics(self.floor, -1, lateralFriction=config.friction, restitution=0.0, rollingFriction=0.0,
-                          spinningFriction=0.0, physicsClientId=cid)
+        self._build_world(config, solver_iterations)
         try:
             self.body = body = pb.loadURDF(self.plant_path, basePosition=list(robot.q_stand[:3]),
                                            flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
