@@ -135,6 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
         entries.append({"label": r.label, "controller": r.controller, "args": r.args, "status": res.get("status"),
                         **({"message": res["message"]} if res.get("message") else {}), "fell": bool(res.get("fell")),
                         "sim_time_s": res.get("sim_time_s") or 0.0, "plateaus": res.get("plateaus") or [],
+                        "quality": res.get("quality"),  # the run's walking quality (harness.quality)
                         **run_metrics(z),
                         **({"fixed_point": e4_fixed_point(z, res)} if args.experiment == "e4" and r.controller == "hlip"
                            else {})})

@@ -8,6 +8,7 @@ from example_runs import run_example, run_script
 
 import robots
 from harness.experiments import experiment_runs
+from harness.quality import QUALITY_KEYS
 from wbc.walking import WalkingConfig, WalkingController
 
 ALL = ("hlip", "adaptive-state", "adaptive-output")
@@ -38,6 +39,7 @@ def test_short_experiment_writes_its_outputs(tmp_path):
     assert saved["experiment"] == "e4" and len(saved["runs"]) == 1
     assert saved["fell"] is False and saved["sim_time_s"] == pytest.approx(3.0, abs=0.01)
     assert saved["runs"][0]["args"][:2] == ["--velocity-bias", "0.4"]
+    assert set(saved["runs"][0]["quality"]) == set(QUALITY_KEYS)  # each run's walking quality is carried over
 
 
 def test_velocity_bias_reaches_the_s2s_state_only():
