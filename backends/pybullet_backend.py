@@ -101,6 +101,21 @@ class PybulletBackend(Backend):
         pb.changeDynamics(self.floor, -1, lateralFriction=config.friction, restitution=0.0, rollingFriction=0.0,
                           spinningFriction=0.0, physicsClientId=cid)
 
+    def _init_links(self, body: int, n: int) -> None:
+        """Links of ``body`` (base and ``n`` links): unit friction (robot-floor friction is the
+        product of the two coefficients in Bullet), no restitution or damping; their inertial
+        frames (pose of the PyBullet link frame in the URDF link frame) and the base's."""
+        cid = self.client
+        for i in range(-1, n):
+            pb.changeDynamics(body, i, lateralFriction=1.0, restitution=0.0, rollingFriction=0.0, spinningFriction=0.0,
+                              linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            if i >= 0:
+                pb.changeDynamics(body, i, jointDamping=0.0, physicsClientId=cid)
+        self._inertial = {i: pb.getDynamicsInfo(body, i, physicsClientId=cid)[3:5] for i in range(-1, n)}
+        ipos, iorn = self._inertial[-1]
+        self._base_ipos = np.asarray(ipos, dtype=float)
+        self._base_irot = quat_to_matrix(np.asarray(iorn, dtype=float))
+
     def _build(self, robot, config: SimConfig, urdf_path: str, solver_iterations: int) -> None:
         """Populate the physics client: floor, robot, motors off, rotors, loops, snapshot."""
         cid = self.client
@@ -123,17 +138,7 @@ class PybulletBackend(Backend):
                 joint_of[info[1].decode()] = i
         self._link_of = link_of
         self._link_name = {i: name for name, i in link_of.items()}
-        # robot-floor friction is the product of the two coefficients in Bullet: robot links get 1
-        for i in range(-1, n):
-            pb.changeDynamics(body, i, lateralFriction=1.0, restitution=0.0, rollingFriction=0.0, spinningFriction=0.0,
-                              linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
-            if i >= 0:
-                pb.changeDynamics(body, i, jointDamping=0.0, physicsClientId=cid)
-        # inertial frames (pose of the PyBullet link frame in the URDF link frame)
-        self._inertial = {i: pb.getDynamicsInfo(body, i, physicsClientId=cid)[3:5] for i in range(-1, n)}
-        ipos, iorn = self._inertial[-1]
-        self._base_ipos = np.asarray(ipos, dtype=float)
-        self._base_irot = quat_to_matrix(np.asarray(iorn, dtype=float))
+        self._init_links(body, n)
 
         # joints: Pinocchio index <-> PyBullet index, by name
         model = robot.model

@@ -144,15 +144,7 @@ class UserPlantPybulletBackend(PybulletBackend):
             if info[2] in _MOVING:
                 joint_of[info[1].decode()] = i
         self._link_of = link_of
-        for i in range(-1, n):
-            pb.changeDynamics(body, i, lateralFriction=1.0, restitution=0.0, rollingFriction=0.0, spinningFriction=0.0,
-                              linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
-            if i >= 0:
-                pb.changeDynamics(body, i, jointDamping=0.0, physicsClientId=cid)
-        self._inertial = {i: pb.getDynamicsInfo(body, i, physicsClientId=cid)[3:5] for i in range(-1, n)}
-        ipos, iorn = self._inertial[-1]
-        self._base_ipos = np.asarray(ipos, dtype=float)
-        self._base_irot = quat_to_matrix(np.asarray(iorn, dtype=float))
+        self._init_links(body, n)
         self._t_root_ctrl = pin.SE3(pm.base_offset)
         self._t_ctrl_root = self._t_root_ctrl.inverse()
         self._resolve_joints(robot, joint_of)
