@@ -107,7 +107,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
     from harness.metrics import heading_summary, mean_step_duration, plateau_velocities
     from harness.plots import walk_plot, walk_title
     from harness.quality import quality_from_series
-    from wbc.walking import WalkingController
+    from wbc.trotting import make_walking_controller
 
     t_walk = cfg.settle_time + cfg.launch_time  # the command starts after settling and the launch
     profile = VelocityProfile(plateaus, t_walk, args.accel)
@@ -123,7 +123,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
         plant = robots.load(args.robot, payload_mass=args.payload, leg_mass_scale=args.leg_scale, plant=draw)
         nominal = robots.load(args.robot)
         sim = backends.make(args.backend, plant, slope=args.slope, **user_plant)
-        walker = WalkingController(nominal, cfg)
+        walker = make_walking_controller(nominal, cfg)  # a trot for a trotting gait (harness.gaits)
         # springs loaded as at rest; --seed N > 0: a launch velocity and sensor noise drawn from N
         seeds.reset(sim, walker.equilibrium_configuration(plant.q_stand), run_seed)
         plant_reset_residual = getattr(sim, "reset_loop_residual", None)

@@ -92,9 +92,11 @@ def contact_arrows(cache, contacts) -> dict:
 def default_record(controller) -> Callable[[TimeSeries, Tick], None]:
     """How a tick of ``controller`` is recorded: :func:`harness.recorder.record_walking` for
     a walking controller, :func:`harness.recorder.record_standing` otherwise."""
+    from wbc.trotting import TrottingController
     from wbc.walking import WalkingController
 
-    return record_walking if isinstance(controller, WalkingController) else record_standing
+    walking = isinstance(controller, (WalkingController, TrottingController))
+    return record_walking if walking else record_standing
 
 
 class Episode:

@@ -25,6 +25,8 @@ class Gait:
         profile: the E1 velocity plateaus, ``"vx:vy:seconds,..."``.
         fall_height: the pelvis below this height above the floor has fallen, m.
         config: :class:`wbc.walking.WalkingConfig` fields that differ from their defaults.
+        kind: ``"walk"`` (a biped) or ``"trot"`` (four feet in diagonal pairs: the config is a
+            :class:`wbc.trotting.TrottingConfig`).
     """
 
     t_ssp: float
@@ -32,6 +34,7 @@ class Gait:
     profile: str
     fall_height: float
     config: dict = field(default_factory=dict)
+    kind: str = "walk"
 
 
 CASSIE_FALL_HEIGHT = 0.55  # m: Cassie's pelvis below this has fallen
@@ -61,6 +64,11 @@ ROBOT_GAITS = {
     "bolt": Gait(t_ssp=0.2, z0=0.30, profile="0:0:10,0.2:0:10,0.4:0:10,0:0.15:10", fall_height=0.2,
                  config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.05, launch_offset=0.03,
                              touchdown_force=3.0, settle_time=0.02, launch_time=0.25)),
+    # Go2: trot (diagonal pairs FL+RR, FR+RL as the two virtual legs of a biped). COM 0.31 m
+    # standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14). Point feet: no ankle torque to zero.
+    "go2": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.5:0:8,0:0.2:8,0:0:0.5:8", fall_height=0.15, kind="trot",
+                config=dict(zero_stance_ankle_torque=False, hip_yaw_owns_yaw=False, z_max=0.08, launch_offset=0.0,
+                            touchdown_force=10.0, launch_time=0.5)),
 }
 
 
@@ -84,8 +92,9 @@ def walking_config(robot: str, preset: str = "sagittal", t_ssp: float | None = N
     """The :class:`wbc.walking.WalkingConfig` of ``robot`` walking its gait (:func:`gait`):
     its T and z0 (or ``t_ssp``, ``z0``), its own fields, then ``fields`` (any WalkingConfig
     field, e.g. ``controller="hlip"``). ValueError names a bad value."""
+    from wbc.trotting import TrottingConfig
     from wbc.walking import WalkingConfig
 
     g = gait(robot, preset)
-    return WalkingConfig(t_ssp=g.t_ssp if t_ssp is None else t_ssp, z0=g.z0 if z0 is None else z0,
+    return (TrottingConfig if g.kind == "trot" else WalkingConfig)(t_ssp=g.t_ssp if t_ssp is None else t_ssp, z0=g.z0 if z0 is None else z0,
                          **{**g.config, **fields})

@@ -517,7 +517,12 @@ def make_stepping_controller(name: str, config: SteppingConfig) -> SteppingContr
 
 @dataclass(frozen=True)
 class Stepping3DConfig:
-    """Shared parameters of a sagittal P1 + lateral P2 controller pair."""
+    """Shared parameters of a sagittal P1 + lateral P2 controller pair.
+
+    ``lateral_orbit``: ``"P2"`` (a biped: the feet alternate sides, one model per stance) or
+    ``"P1"`` (one lateral model for both stances, limits ``|u| <= sagittal_max``: a trot,
+    whose two virtual feet, the midpoints of the diagonal pairs, lie on the centre line).
+    """
 
     z0: float = 0.75
     t_ssp: float = 0.3
@@ -528,6 +533,11 @@ class Stepping3DConfig:
     limits: Optional[StepLimits] = field(default_factory=StepLimits)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     safeguards: Safeguards = field(default_factory=Safeguards.off)
+    lateral_orbit: str = "P2"
+
+    def __post_init__(self) -> None:
+        if self.lateral_orbit not in ORBITS:
+            raise ValueError(f"lateral_orbit must be one of {list(ORBITS)}, got {self.lateral_orbit!r}")
 
     def axis_config(self, orbit: str) -> SteppingConfig:
         """The per-axis configuration (``orbit`` "P1" or "P2")."""
@@ -537,7 +547,7 @@ class Stepping3DConfig:
 
 
 class Stepping3D:
-    """3-D stepping: a sagittal P1 and a lateral P2 controller sharing z0 and durations.
+    """3-D stepping: a sagittal P1 and a lateral P2 (or P1) controller sharing z0 and durations.
 
     Args:
         name: controller name for both axes, or ``(sagittal_name, lateral_name)``.
@@ -548,7 +558,7 @@ class Stepping3D:
         sagittal_name, lateral_name = (name, name) if isinstance(name, str) else name
         self.config = config
         self.sagittal = make_stepping_controller(sagittal_name, config.axis_config("P1"))
-        self.lateral = make_stepping_controller(lateral_name, config.axis_config("P2"))
+        self.lateral = make_stepping_controller(lateral_name, config.axis_config(config.lateral_orbit))
 
     def step_size(self, x_sagittal: np.ndarray, x_lateral: np.ndarray, stance: Stance | str,
                   v_des: tuple[float, float]) -> tuple[float, float]:
