@@ -31,6 +31,12 @@ The last line (MuJoCo), all from one run::
 * R4: simulated time per CPU second of the closed loop (sum of whole-tick CPU times).
 
 For PyBullet (no cheap state replay) the line gives the share of ``sim`` in the tick.
+
+The first line names the ProxSuite build (``wbc.solvers.load_proxqp``): the portable one by
+default, for runs that repeat bit for bit; ``STEPWISE_PROXSUITE=native python
+benchmarks/bench_walk.py`` times ProxSuite's own AVX2 choice (2026-12-17, loaded machine,
+runs one after the other: bare solve median 299 us native against 372-387 us portable, the
+solve 15 % of the tick).
 """
 
 from __future__ import annotations
@@ -237,6 +243,10 @@ def main() -> None:
     p.add_argument("--backends", nargs="+", default=["pybullet", "mujoco"], choices=["mujoco", "pybullet"])
     args = p.parse_args()
     logging.basicConfig(level=logging.ERROR)
+    from wbc.solvers import BUILD_ENV, proxsuite_build
+
+    print(f"ProxSuite build: {proxsuite_build()} ({BUILD_ENV}=native for ProxSuite's own, vectorised choice: "
+          "faster solves, not bit-for-bit repeatable)")
     last = None
     for b in sorted(args.backends, key=lambda x: x == "mujoco"):  # MuJoCo last: the final line is its
         r = run(b, args.seconds)

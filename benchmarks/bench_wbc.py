@@ -35,13 +35,13 @@ import sys
 import time
 
 import numpy as np
-from proxsuite import proxqp
 
 import backends
 import robots
 from harness.commands import ComDip
 from harness.episode import Episode, run_episode
 from wbc.standing import StandingController
+from wbc.solvers import proxqp  # the build wbc loads (wbc.solvers.load_proxqp)
 
 NAMES = ("H", "g", "A", "b", "C", "l", "u", "l_box", "u_box")
 

@@ -9,12 +9,12 @@ limits, zero-torque motors and swing feet. Fast: no simulator.
 import numpy as np
 import pinocchio as pin
 import pytest
-from proxsuite import proxqp
 
 import robots
 from wbc import (ComTask, FrameOrientationTask, JointTask, KinematicsCache, LineContact, PointContact, QPWeights,
                  TaskSpaceQP, WholeBodyController)
 from wbc.kinematics import FrameSet
+from wbc.solvers import proxqp  # the build wbc loads (wbc.solvers.load_proxqp)
 
 TOL = 1e-6
 

@@ -11,12 +11,65 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import sys
+import types
 from dataclasses import dataclass
 
 import numpy as np
-from proxsuite import proxqp
 
 log = logging.getLogger(__name__)
+
+#: ``STEPWISE_PROXSUITE=native`` keeps ProxSuite's own choice of build (see :func:`load_proxqp`)
+BUILD_ENV = "STEPWISE_PROXSUITE"
+
+
+def load_proxqp():
+    """ProxSuite's ``proxqp`` module, from its portable (SSE2) build: runs that repeat bit for bit.
+
+    ProxSuite loads its AVX2 or AVX-512 build when the CPU has it. That build's dense LDLT
+    peels its loops by the alignment of its own heap buffers, which ``malloc`` gives at 16
+    bytes, not the 32 or 64 of the vector packets: the same QP solved twice in one process
+    differed in its last bits (measured: the standing QP of Cassie, 2 answers over 8 solves),
+    which walking grows to 1e-13 m in ``q`` over 4 s and to 0.1 s in a fall time over 25 s.
+    The portable build's 16-byte packets are always aligned, and its answers are identical.
+
+    The portable build is loaded when ProxSuite is not imported yet (import :mod:`wbc` before
+    ``proxsuite``); ``STEPWISE_PROXSUITE=native`` keeps ProxSuite's choice (faster solves, not
+    repeatable; ``benchmarks/bench_walk.py`` prints both). A ProxSuite imported before with its
+    vector build is used as it is, with a warning.
+    """
+    native = os.environ.get(BUILD_ENV, "portable")
+    if native not in ("portable", "native"):
+        raise ValueError(f"{BUILD_ENV} must be 'portable' or 'native', got {native!r}")
+    if "proxsuite" not in sys.modules and native == "portable":
+        probe = types.ModuleType("proxsuite.instructionset")  # what ProxSuite asks to pick its build
+        probe.has_AVX2 = probe.has_AVX512F = lambda: False
+        sys.modules[probe.__name__] = probe
+        try:
+            import proxsuite
+        finally:
+            del sys.modules[probe.__name__]
+        if getattr(proxsuite, "instructionset", None) is probe:
+            del proxsuite.instructionset
+    import proxsuite
+
+    build = proxsuite_build()
+    if native == "portable" and build != "proxsuite_pywrap":
+        log.warning("ProxSuite was imported before wbc with its %s build: QP answers may differ in their last "
+                    "bits from run to run (import wbc first for runs that repeat bit for bit)", build)
+    return proxsuite.proxqp
+
+
+def proxsuite_build() -> str:
+    """The name of the ProxSuite build in use: ``proxsuite_pywrap`` (portable), ``..._avx2``, ``..._avx512``."""
+    import proxsuite
+
+    module = getattr(proxsuite, "_submodule", None)  # ProxSuite's own record of what it loaded
+    return "unknown" if module is None else module.__name__.rsplit(".", 1)[-1]
+
+
+proxqp = load_proxqp()
 _SOLVED = proxqp.QPSolverOutput.PROXQP_SOLVED
 _WARM = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 _COLD = proxqp.InitialGuess.NO_INITIAL_GUESS
