@@ -58,12 +58,20 @@ ROBOT_GAITS = {
                config=dict(zero_stance_ankle_torque=False, step_width=0.24, z_max=0.1, launch_offset=0.04,
                            hip_yaw_owns_yaw=False)),
     # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
-    # feet: no ankle torque to zero (the nearest motor is the knee). It weighs 12 N: touchdown
-    # at 3 N. Speeds scaled by leg length (0.4 / 0.9 of Cassie's). Two points span no support
-    # area, so it cannot stand while settling: settle and launch are short.
+    # feet: no ankle torque to zero (the nearest motor is the knee). Speeds scaled by leg length
+    # (0.4 / 0.9 of Cassie's). Two points span no support area, so it cannot stand while
+    # settling: settle and launch are short. Measured (MuJoCo, adaptive-state,
+    # --profile 0:0:4,0.2:0:8), each change for the failure it removed:
+    # * touchdown at 1 N (3 N before; it weighs 12 N): the swing foot rests on the floor with
+    #   1-2 N while the QP asks zero force of it, so at 3 N the first touchdown came 0.1 s late
+    #   (phase 1.5), the COM ran backwards at 0.5 -> 1.3 m/s and Bolt fell at 1.6 s;
+    # * swing foot Kp 1000 / Kd 60 (Cassie's 300 / 35): the 0.2 s step of a 1.3 kg robot; at 300
+    #   the foot lagged its reference by 1-2 cm, scuffed (touchdowns detected mid-swing), landed
+    #   up to 15 cm from its target, and Bolt fell at 5.8 s (H-LIP at 2.5 s).
     "bolt": Gait(t_ssp=0.2, z0=0.30, profile="0:0:10,0.2:0:10,0.4:0:10,0:0.15:10", fall_height=0.2,
                  config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.05, launch_offset=0.03,
-                             touchdown_force=3.0, settle_time=0.02, launch_time=0.25)),
+                             touchdown_force=1.0, settle_time=0.02, launch_time=0.25,
+                             wbc=dict(swing_foot=(1000.0, 60.0, 10.0)))),
     # Go2: trot (diagonal pairs FL+RR, FR+RL as the two virtual legs of a biped). COM 0.31 m
     # standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14). Point feet: no ankle torque to zero.
     "go2": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.5:0:8,0:0.2:8,0:0:0.5:8", fall_height=0.15, kind="trot",
@@ -96,5 +104,25 @@ def walking_config(robot: str, preset: str = "sagittal", t_ssp: float | None = N
     from wbc.walking import WalkingConfig
 
     g = gait(robot, preset)
+    config = {**g.config, **fields}
+    if isinstance(config.get("wbc"), dict):  # task gains that differ from walking_wbc_config's
+        config["wbc"] = wbc_config(config["wbc"])
     return (TrottingConfig if g.kind == "trot" else WalkingConfig)(t_ssp=g.t_ssp if t_ssp is None else t_ssp, z0=g.z0 if z0 is None else z0,
-                         **{**g.config, **fields})
+                         **config)
+
+
+def wbc_config(gains: dict):
+    """:func:`wbc.walking.walking_wbc_config` with the tasks of ``gains`` (task name -> ``(kp,
+    kd, weight)``) replaced. ValueError names an unknown task or a bad value."""
+    import dataclasses
+
+    from wbc.controller import Gains
+    from wbc.walking import walking_wbc_config
+
+    base = walking_wbc_config()
+    for name, value in gains.items():
+        if not isinstance(getattr(base, name, None), Gains):
+            raise ValueError(f"wbc.{name}: no such task gains in WbcConfig")
+        if not isinstance(value, (tuple, list)) or len(value) != 3:
+            raise ValueError(f"wbc.{name}: expected (kp, kd, weight), got {value!r}")
+    return dataclasses.replace(base, **{name: Gains(*value) for name, value in gains.items()})

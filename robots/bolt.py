@@ -9,9 +9,12 @@ radius 0.016 m at the link origin. nq = 13, nv = 12, nu = 6. Everything stepwise
 * torque limits of 2.7 N m: the URDF's ``effort="1000"`` is a placeholder. 2.7 N m is the
   ODRI drive's peak (motor constant 0.025 N m/A, 12 A, 9:1 belt reduction);
 * armature 0 (the URDF gives none), no damping;
-* a standing pose with the feet under the hips (HAA 0) and the knees bent 1.2 rad, the base
-  about 0.33 m high (the SRDF's ``standing`` pose has HAA -0.3/+0.3, which puts the feet
-  nearly under the base centre: too narrow to stand on two points).
+* a standing pose with the feet under the hips (HAA 0), the knees bent 1.2 rad and the hips
+  flexed 0.68 rad, the base about 0.38 m high. Two points span no area: the COM must stand
+  right above the line between the feet, or the robot pitches over while it settles and
+  launches (at HFE 0.6 the COM was 2.3 cm behind the feet, and the walk began with the COM
+  moving backwards at 0.14 m/s; at 0.68 it is 1 mm in front). The SRDF's ``standing`` pose
+  has HAA -0.3/+0.3, which puts the feet nearly under the base centre: too narrow.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from .spec import FootSpec, RobotSpec, StandSpec
 
 FOOT_RADIUS = 0.016
 TORQUE_LIMIT = 2.7
-STAND_ANGLES = {"FL_HFE": 0.6, "FL_KFE": -1.2, "FR_HFE": 0.6, "FR_KFE": -1.2}
+STAND_ANGLES = {"FL_HFE": 0.68, "FL_KFE": -1.2, "FR_HFE": 0.68, "FR_KFE": -1.2}
 STAND_HEIGHT = 0.35
 
 
