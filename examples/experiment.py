@@ -1,5 +1,7 @@
 """The paper's disturbance experiments (E2-E7): every stepping controller on the same plant.
 
+    python examples/experiment.py all --quick --out DIR    # E1-E7, MuJoCo, one seed: DIR/report.md
+    python examples/experiment.py all --backend mujoco pybullet --seeds 5 --jobs 2 --out DIR
     python examples/experiment.py e2                       # 10 kg box on the pelvis, MuJoCo
     python examples/experiment.py e4 --backend pybullet    # +0.4 m/s forward velocity bias
     python examples/experiment.py e5 --forces 25 50 100    # drag while stepping in place
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 from harness.cli import (CONTROLLERS, add_plant_arguments, bounded_float, nonnegative_float, parser, plant_draw,
                          plant_options, positive_int, setup_logging)
@@ -32,6 +35,7 @@ from harness.batch import LocalPool, RunSpec, code_version, file_digest, finishe
 from harness.experiments import EXPERIMENTS, e4_fixed_point, experiment_runs, run_metrics  # noqa: E402
 from harness.metrics import foot_placement_velocity  # noqa: E402
 from harness.recorder import TimeSeries  # noqa: E402
+from harness.files import write_json  # noqa: E402
 from harness.results import RunGuard, WallClock, exit_status, finish, read_summary  # noqa: E402
 
 WALK = os.path.join(os.path.dirname(os.path.abspath(__file__)), "walk.py")
@@ -58,8 +62,12 @@ def plot(series: dict[str, np.ndarray], path: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["all"]:
+        return main_all(argv)
     p = parser("experiment", __doc__.splitlines()[0], default_duration=0.0)
-    p.add_argument("experiment", choices=sorted(EXPERIMENTS), help="which experiment")
+    p.add_argument("experiment", choices=[*sorted(EXPERIMENTS), "all"],
+                   help="which experiment; all: E1-E7 and the paper report (experiment.py all --help)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
                    help="stepping controllers to compare (default: all)")
     p.add_argument("--forces", nargs="+", type=nonnegative_float, default=[25.0, 50.0, 75.0, 100.0],
@@ -69,6 +77,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--jobs", type=positive_int, default=1, help="runs in parallel (no --viz then)")
     add_plant_arguments(p)
     args = p.parse_args(argv)
+    if args.experiment == "all":
+        p.error("'all' comes first: experiment.py all [options] (experiment.py all --help)")
     plant_draw(args, p)  # checked here; each run draws it again from the same seed
     plant_options(args, p)
     if args.viz and args.jobs > 1:
@@ -163,6 +173,136 @@ def main(argv: list[str] | None = None) -> dict:
         drift = " ".join(f"drift {k} {v:.3f}" for k, v in e.get("drift_m_per_s", {}).items()) if args.experiment == "e5" else ""
         print(f"  {e['label']:28s} {e['status']:11s} fell={str(e['fell']):5s} errors {errs}  {drift}")
     return summary
+
+
+def main_all(argv: list[str]) -> dict:
+    """``experiment.py all``: E1-E7 of the paper for the three controllers on each engine and
+    seed, resumable, and the report (harness.paper, harness.paper_report).
+
+    Each run is ``examples/walk.py`` in ``DIR/runs/<engine>/seed<N>/<run>/``. ``DIR/batch.json``
+    records the form (``--quick``, ``--duration``): the same command again, or one with more
+    engines, seeds or controllers, runs only what is not finished (a full report may span
+    sessions; the code versions are recorded, not compared). ``DIR/report.md``,
+    ``DIR/report.json`` and ``DIR/figures/eN.png`` cover every finished run in the folder.
+    """
+    from harness.batch import RayPool, run_all
+    from harness.paper import paper_runs
+    from harness.paper_report import build_report, markdown, overlay_figures, run_folder
+
+    p = parser("experiment", "E1-E7 of the paper and its report: " + __doc__.splitlines()[0], default_duration=0.0,
+               many_backends=True)
+    p.add_argument("experiment", choices=["all"], help="all: E1-E7 and the report")
+    p.add_argument("--seeds", type=positive_int, default=1,
+                   help="seeds --seed .. --seed + N - 1 (0: nominal; N > 0: launch perturbation and sensor noise)")
+    p.add_argument("--quick", action="store_true", help="shorter plateaus, fewer forces and gains (CI-sized)")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
+                   help="stepping controllers (default: all)")
+    p.add_argument("--jobs", type=positive_int, default=1, help="runs in parallel on this machine")
+    p.add_argument("--ray", nargs="?", const="__local__", default=None, metavar="ADDRESS",
+                   help="run on Ray: no ADDRESS = a Ray instance here with --jobs CPUs, else a cluster")
+    p.add_argument("--report-only", action="store_true", help="write the report of the runs finished, run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    if args.viz:
+        p.error("--viz: all runs many walks; view one with experiment.py eN --viz or walk.py --viz")
+    if args.ray is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            p.error("--ray needs Ray: pip install 'stepwise[ray]' (or pip install ray)")
+    setup_logging()
+    engines = list(dict.fromkeys(args.backend))
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    controllers = tuple(c for c in CONTROLLERS if c in args.controllers)
+    runs = paper_runs(controllers, quick=args.quick)
+    options = {"quick": args.quick, "duration": args.duration or None, "robot": args.robot}
+    extent = {"engines": engines, "seeds": seeds, "controllers": list(controllers), "code_versions": [code_version()]}
+    out = open_batch(args, "paper", options, extent=extent, owned=["runs"],
+                     extra=("report.json", "report.md", "figures"))
+    from harness.batch import read_manifest
+
+    ext = (read_manifest(out) or {}).get("extent") or extent  # every engine, seed and controller run in DIR
+    all_runs = paper_runs(tuple(c for c in CONTROLLERS if c in ext.get("controllers", controllers)), quick=args.quick)
+    extra = ["--duration", str(args.duration)] if args.duration else []
+    specs = [RunSpec("walk", ("--robot", args.robot, "--backend", e, "--seed", str(s), "--controller", r.controller,
+                              *r.args, *extra), run_folder(out, e, s, r),
+                     labels={"experiment": r.experiment, "variant": r.variant, "controller": r.controller,
+                             "engine": e, "seed": s, "label": r.label}, script=WALK, overwrite=True)
+             for e in engines for s in seeds for r in runs]
+    clock = WallClock()
+    records: list[dict] = []
+    with RunGuard() as guard:
+        guard.check()
+        where = f"Ray {args.ray}" if args.ray else f"{args.jobs} at a time"
+        guard.running(f"{len(specs)} runs of E1-E7 ({'quick' if args.quick else 'full'}; {', '.join(engines)}; seeds "
+                      f"{', '.join(map(str, seeds))}; {where}) -> {out}", defer=False)
+        if not args.report_only:
+            pool = (RayPool(None if args.ray == "__local__" else args.ray, args.jobs) if args.ray
+                    else LocalPool(args.jobs))
+            try:
+                records = run_all(specs, pool, progress=not args.no_progress)
+            finally:
+                pool.close()
+    wall = clock.elapsed()
+    meta = {"date": time.strftime("%Y-%m-%d"), "commit": code_version(), "code_versions": ext.get("code_versions")}
+    report = build_report(out, all_runs, ext.get("engines", engines), ext.get("seeds", seeds), args.quick, meta)
+    write_json(os.path.join(out, "report.json"), report)
+    with open(os.path.join(out, "report.md"), "w") as fh:
+        fh.write(markdown(report))
+    overlay_figures(out, report, all_runs, os.path.join(out, "figures"))
+    failed = [r for r in records if r.get("status") == "error"]
+    status = guard.fields()
+    if guard.status in ("completed", "fell"):
+        status = ({"status": "error", "message": f"{len(failed)} run(s) failed, e.g. {failed[0]['out']}: "
+                   f"{failed[0].get('message')}"} if failed else
+                  {"status": "fell" if any(r.get("fell") for r in records) else "completed"})
+    sim_time = float(sum(r.get("sim_time_s") or 0.0 for r in records))
+    series = TimeSeries()  # one column per experiment: the mean of each of its rows, in report order
+    for ex in report["experiments"]:
+        for row in ex["results"]:
+            series.add(**{f"{ex['id']}_mean": row["mean"] if row["mean"] is not None else np.nan})
+    summary = {"experiment": "all", "description": "E1-E7 of the paper and its report", "engines": engines,
+               "seeds": seeds, "quick": args.quick, "fell": any(r.get("fell") for r in records), **status,
+               "sim_time_s": sim_time, "wall_time_s": wall, "realtime_factor": sim_time / wall if wall > 0 else 0.0,
+               "ticks": int(sum(r.get("ticks") or 0 for r in records)),
+               "qp_failures": int(sum(r.get("qp_failures") or 0 for r in records)),
+               "runs_planned": report["runs_planned"], "runs_done": report["runs_done"],
+               "report": os.path.join(out, "report.md"),
+               "verdicts": {ex["id"]: [f"{r['engine']}/{r['controller']}/{r['variant'] or '-'}: {r['verdict']}"
+                                       for r in ex["results"]] for ex in report["experiments"]}}
+    summary = finish(out, summary, series, lambda arrays, path: verdict_plot(report, path))
+    print(f"\nE1-E7 ({'quick' if args.quick else 'full'}): {report['runs_done']} of {report['runs_planned']} runs "
+          f"finished -> {os.path.join(out, 'report.md')}")
+    for ex in report["experiments"]:
+        counts: dict[str, int] = {}
+        for r in ex["results"]:
+            counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
+        print(f"  {ex['id']} {ex['title'][:40]:40s} " + ", ".join(f"{v} {n}" for v, n in sorted(counts.items())))
+    return summary
+
+
+VERDICT_CODE = {"reproduced": 2, "converges": 2, "differs": 0, "unstable": 1, "no claim": 1, "not run": 1}
+
+
+def verdict_plot(report: dict, path: str) -> None:
+    """plot.png of ``all``: the verdict of each experiment row (green reproduced, red differs)."""
+    import matplotlib.pyplot as plt
+
+    rows = [(f"{ex['id']} {r['variant']}".strip(), f"{r['engine'][:2]}/{r['controller']}", r["verdict"])
+            for ex in report["experiments"] for r in ex["results"]]
+    ys = list(dict.fromkeys(a for a, _, _ in rows))
+    xs = list(dict.fromkeys(b for _, b, _ in rows))
+    grid = np.full((len(ys), len(xs)), np.nan)
+    for a, b, v in rows:
+        grid[ys.index(a), xs.index(b)] = VERDICT_CODE.get(v, 1)
+    fig, ax = plt.subplots(figsize=(2 + 1.4 * len(xs), 1 + 0.28 * len(ys)))
+    ax.imshow(grid, cmap="RdYlGn", vmin=0, vmax=2, aspect="auto")
+    ax.set_xticks(range(len(xs)), xs, rotation=30, ha="right", fontsize=7)
+    ax.set_yticks(range(len(ys)), ys, fontsize=7)
+    ax.set_title("verdicts (green: reproduced or converges, red: differs, yellow: no claim, unstable)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
 
 
 def run_options(args) -> dict:

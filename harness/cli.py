@@ -250,17 +250,23 @@ def robot_choice(robots: tuple[str, ...], spec_files: bool):
 
 
 def parser(example: str, description: str, robots: tuple[str, ...] = ("cassie",),
-           default_duration: float = 10.0, spec_files: bool = False) -> argparse.ArgumentParser:
+           default_duration: float = 10.0, spec_files: bool = False,
+           many_backends: bool = False) -> argparse.ArgumentParser:
     """The common command line of the examples (add the example's own options to it).
 
     ``spec_files``: ``--robot`` also takes the path of a robot spec TOML file (robots.spec).
+    ``many_backends``: ``--backend`` takes one or more engines (a list, default ``["mujoco"]``).
     """
     p = ArgumentParser(prog=f"examples/{example}.py", description=description)
     p.set_defaults(example=example)
     metavar = "{" + ",".join(robots) + (",SPEC.toml}" if spec_files else "}")
     p.add_argument("--robot", default=robots[0], type=robot_choice(robots, spec_files), metavar=metavar,
                    help="robot to run (default %(default)s)")
-    p.add_argument("--backend", default="mujoco", choices=BACKENDS, help="physics engine (default %(default)s)")
+    if many_backends:
+        p.add_argument("--backend", nargs="+", default=["mujoco"], choices=BACKENDS,
+                       help="physics engines (default: mujoco)")
+    else:
+        p.add_argument("--backend", default="mujoco", choices=BACKENDS, help="physics engine (default %(default)s)")
     p.add_argument("--duration", type=duration_s, default=default_duration,
                    help=f"simulated seconds (at most {MAX_DURATION:g})")
     p.add_argument("--seed", type=seed, default=0, help="random seed, 0 <= N < 2^32")

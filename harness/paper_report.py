@@ -1,0 +1,282 @@
+"""The paper report: the runs of :mod:`harness.paper` over engines and seeds, gathered into one
+row per experiment variant, engine and controller (``mean`` and ``spread`` of the experiment's
+measure over the seeds, falls, ``verdict``), written as ``report.json``, ``report.md`` and one
+overlay figure per experiment (issue #25).
+
+Nothing here runs a simulation: :func:`build_report` reads finished run folders.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterable
+
+import numpy as np
+
+from .experiments import e4_fixed_point
+from .metrics import foot_placement_velocity
+from .paper import CLAIMS, UNSTABLE_ERROR, PaperRun, judge, run_measure
+from .results import FINAL_STATUSES, read_summary
+
+log = logging.getLogger(__name__)
+
+ENGINE_ORDER = ("mujoco", "pybullet")
+CONTROLLER_ORDER = ("hlip", "adaptive-state", "adaptive-output")
+
+
+def run_folder(out: str, engine: str, seed: int, run: PaperRun) -> str:
+    """Where a run of the report writes: ``out/runs/<engine>/seed<N>/<label>``."""
+    return os.path.join(out, "runs", engine, f"seed{seed}", run.label)
+
+
+def _spread(values: list[float]) -> dict:
+    if not values:
+        return {"std": None, "min": None, "max": None}
+    a = np.asarray(values, dtype=float)
+    return {"std": float(a.std()), "min": float(a.min()), "max": float(a.max())}
+
+
+def load_run(folder: str, run: PaperRun, quick: bool) -> dict | None:
+    """The figures of the run finished in ``folder`` (:func:`harness.paper.run_measure`), None if
+    it is not finished."""
+    summary = read_summary(folder)
+    if summary is None or summary.get("status") not in FINAL_STATUSES:
+        return None
+    path = os.path.join(folder, "timeseries.npz")
+    z = dict(np.load(path)) if os.path.isfile(path) else {}
+    m = run_measure(run, summary, z, quick)
+    if run.experiment == "E4" and run.controller == "hlip" and z:
+        m["fixed_point"] = e4_fixed_point(z, summary)
+    m["sim_time_s"] = float(summary.get("sim_time_s") or 0.0)
+    m["wall_time_s"] = float(summary.get("wall_time_s") or 0.0)
+    m["ticks"] = int(summary.get("ticks") or 0)
+    m["qp_failures"] = int(summary.get("qp_failures") or 0)
+    m["quality"] = summary.get("quality")
+    return m
+
+
+def build_report(out: str, runs: list[PaperRun], engines: Iterable[str], seeds: Iterable[int], quick: bool,
+                 meta: dict | None = None) -> dict:
+    """The report of the run folders under ``out`` (finished runs only; the others counted)."""
+    engines = [e for e in ENGINE_ORDER if e in set(engines)]
+    seeds = sorted(set(seeds))
+    figures: dict[tuple, dict] = {}
+    for e in engines:
+        for s in seeds:
+            for r in runs:
+                m = load_run(run_folder(out, e, s, r), r, quick)
+                if m is not None:
+                    figures[(r.experiment, r.variant, r.controller, e, s)] = m
+    experiments = []
+    for cid, claim in CLAIMS.items():
+        mine = [r for r in runs if r.experiment == cid]
+        if not mine:
+            continue
+        variants = list(dict.fromkeys(r.variant for r in mine))
+        rows = []
+        for variant in variants:
+            controllers = [c for c in CONTROLLER_ORDER if any(r.variant == variant and r.controller == c for r in mine)]
+            for e in engines:
+                per = {c: [figures[k] for s in seeds if (k := (cid, variant, c, e, s)) in figures] for c in controllers}
+                peers = {c: v for c, v in per.items()}
+                if variant.endswith("as-written"):  # judged against the adaptive runs of its own variant
+                    base = variant[: -len("as-written")].rstrip("-")
+                    peers.update({c: [figures[k] for s in seeds if (k := (cid, base, c, e, s)) in figures]
+                                  for c in CONTROLLER_ORDER if c != "hlip"})
+                for c in controllers:
+                    rows.append(_row(claim, variant, e, c, per[c], peers, len(seeds)))
+        entry = {"id": cid, "title": claim.title, "claim": claim.claim, "paper_number": claim.number,
+                 "measure": claim.measure, "unit": claim.unit, "results": rows,
+                 "figure": f"figures/{cid.lower()}.png"}
+        if cid == "E7":
+            entry["results"] += _e7_summary_rows(rows, engines)
+        experiments.append(entry)
+    done = len(figures)
+    planned = len(runs) * len(engines) * len(seeds)
+    return {"title": "Adaptive S2S (Dai, Xiong, Lee & Ames 2023) reproduced", **(meta or {}), "quick": quick,
+            "engines": engines, "seeds": seeds, "runs_planned": planned, "runs_done": done,
+            "experiments": experiments}
+
+
+def _row(claim, variant: str, engine: str, controller: str, runs: list[dict], peers: dict, n_seeds: int) -> dict:
+    values = [r["value"] for r in runs if r.get("value") is not None and not r["fell"]]
+    verdict, reason = judge(claim, controller, runs, peers)
+    row = {"variant": variant, "engine": engine, "controller": controller, "runs": len(runs), "seeds_planned": n_seeds,
+           "falls": sum(r["fell"] for r in runs),
+           "fall_time_s": [r["fall_time_s"] for r in runs if r["fell"]],
+           "mean": float(np.mean(values)) if values else None, "spread": _spread(values),
+           "verdict": verdict, "reason": reason}
+    notes = {}
+    for key in ("u_cmd_offset_m", "u_actual_offset_m", "transient_peak_m_per_s"):
+        vals = [r[key] for r in runs if r.get(key) is not None]
+        if vals:
+            notes[key] = float(np.mean(vals))
+    if claim.id == "E5":
+        tr = [r["drift_m_per_s"].get("transient") for r in runs if r.get("drift_m_per_s", {}).get("transient") is not None]
+        if tr:
+            notes["transient_drift_m_per_s"] = float(np.mean(tr))
+    if claim.id == "E7":
+        notes["unstable_runs"] = sum(bool(r.get("unstable")) for r in runs)
+    fps = [r["fixed_point"] for r in runs if r.get("fixed_point")]
+    if fps:
+        for key in ("formula_hlip_model_error", "formula_identified_model_error"):
+            vals = [f[key] for f in fps if f.get(key) is not None]
+            if vals:
+                notes[key] = float(np.mean(vals))
+    com = [r["quality"].get("com_height_error_rms_m") for r in runs if r.get("quality")]
+    com = [c for c in com if c is not None]
+    if com:
+        notes["com_height_error_rms_m"] = float(np.mean(com))
+    if notes:
+        row["notes"] = notes
+    return row
+
+
+def _e7_summary_rows(rows: list[dict], engines: list[str]) -> list[dict]:
+    """Per engine and learner: the smallest gain with an unstable transient, and whether the
+    convergence got faster with the gain below it (the paper's E7 claim)."""
+    out = []
+    unstable_at: dict[tuple[str, str], float | None] = {}
+    for e in engines:
+        for c in ("adaptive-state", "adaptive-output"):
+            mine = sorted((float(r["variant"][5:]), r) for r in rows
+                          if r["engine"] == e and r["controller"] == c and r["variant"].startswith("gamma") and r["runs"])
+            if not mine:
+                continue
+            bad = [g for g, r in mine if r["verdict"] == "unstable"]
+            unstable_at[(e, c)] = min(bad) if bad else None
+            stable = [(g, r["mean"]) for g, r in mine if r["verdict"] == "converges" and r["mean"] is not None]
+            faster = len(stable) >= 2 and stable[-1][1] <= stable[0][1]
+            out.append({"variant": "all gains", "engine": e, "controller": c, "runs": sum(r["runs"] for _, r in mine),
+                        "falls": sum(r["falls"] for _, r in mine), "fall_time_s": [],
+                        "mean": unstable_at[(e, c)], "spread": _spread([]), "measure": "smallest unstable Gamma",
+                        "gains": [g for g, _ in mine], "faster_with_gain": faster,
+                        "convergence_s": {f"{g:g}": t for g, t in stable}})
+    for row in out:
+        e, c = row["engine"], row["controller"]
+        g_un = unstable_at.get((e, c))
+        other = unstable_at.get((e, "adaptive-state"))
+        reasons = []
+        ok = g_un is not None and row["faster_with_gain"]
+        reasons.append(f"unstable from Gamma = {g_un:g} I" if g_un is not None else
+                       f"no unstable transient up to Gamma = {max(row['gains']):g} I (peak error <= {UNSTABLE_ERROR})")
+        reasons.append("converges faster with a larger gain below it" if row["faster_with_gain"] else
+                       "no faster convergence with the gain")
+        if c == "adaptive-output":
+            more = g_un is not None and (other is None or g_un <= other)
+            ok = ok and more
+            reasons.append("no later than state tracking" if more else "later than state tracking")
+        row["verdict"], row["reason"] = ("reproduced" if ok else "differs"), "; ".join(reasons)
+    return out
+
+
+# ---------------------------------------------------------------------- markdown
+
+
+def _fmt(x, digits: int = 3) -> str:
+    return "--" if x is None else f"{x:.{digits}f}"
+
+
+def markdown(report: dict) -> str:
+    """``report.md``: per experiment the claim, the paper's number and a table of our rows."""
+    lines = [f"# {report['title']}", ""]
+    meta = [f"{k}: {report[k]}" for k in ("date", "commit", "code_versions") if report.get(k)]
+    lines += [", ".join(meta) if meta else "", "",
+              f"Form: {'quick (shorter plateaus, fewer forces and gains)' if report['quick'] else 'full'}; engines "
+              f"{', '.join(report['engines'])}; seeds {', '.join(map(str, report['seeds']))} (0: nominal, N > 0: a launch "
+              f"perturbation and sensor noise drawn from N); {report['runs_done']} of {report['runs_planned']} runs "
+              "finished.", "",
+              "`mean` and `spread` are over the seeds, of the runs that did not fall; the spread is the standard "
+              "deviation [min, max]. Verdict: `reproduced` where ours meets the paper's claim (within 0.05 m/s of "
+              "its number, or its qualitative outcome), `differs` otherwise, with the measured reason.", ""]
+    for ex in report["experiments"]:
+        lines += [f"## {ex['id']}: {ex['title']}", "", f"**Paper:** {ex['claim']}.", "",
+                  f"**Paper's number:** {ex['paper_number']}.", "", f"**Measure:** {ex['measure']} ({ex['unit']}).", "",
+                  "| variant | engine | controller | runs | falls | mean | spread (std [min, max]) | verdict | reason |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for r in ex["results"]:
+            sp = r["spread"]
+            spread = "--" if sp["std"] is None else f"{sp['std']:.3f} [{sp['min']:.3f}, {sp['max']:.3f}]"
+            mean = _fmt(r["mean"]) if r.get("measure") is None else f"{_fmt(r['mean'], 2)} ({r['measure']})"
+            lines.append(f"| {r['variant'] or '--'} | {r['engine']} | {r['controller']} | {r['runs']} | {r['falls']} | "
+                         f"{mean} | {spread} | {r['verdict']} | {r['reason']} |")
+        lines += ["", f"![{ex['id']}]({ex['figure']})", ""]
+    return "\n".join(lines) + "\n"
+
+
+def summary_table(report: dict) -> str:
+    """One line per experiment, engine and controller (variants folded: the worst verdict
+    and the largest mean): the README's table."""
+    lines = ["| exp | engine | hlip | adaptive-state | adaptive-output |", "|---|---|---|---|---|"]
+    for ex in report["experiments"]:
+        for e in report["engines"]:
+            cells = []
+            for c in CONTROLLER_ORDER:
+                rows = [r for r in ex["results"] if r["engine"] == e and r["controller"] == c and r["runs"]
+                        and not (ex["id"] == "E7" and r["variant"] != "all gains")]
+                if not rows:
+                    cells.append("--")
+                    continue
+                verdicts = {r["verdict"] for r in rows}
+                verdict = "differs" if "differs" in verdicts else sorted(verdicts)[0]
+                vals = [r["mean"] for r in rows if r["mean"] is not None]
+                falls = sum(r["falls"] for r in rows)
+                runs = sum(r["runs"] for r in rows)
+                val = "" if not vals else (f"{max(vals, key=abs):+.3f} " if ex["id"] != "E7" else f"Gamma {vals[0]:g}: ")
+                cells.append(f"{val}{verdict}" + (f" ({falls}/{runs} fell)" if falls else ""))
+            lines.append(f"| {ex['id']} | {e} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------- figures
+
+
+def overlay_figures(out: str, report: dict, runs: list[PaperRun], folder: str) -> list[str]:
+    """One figure per experiment into ``folder``: per variant, the commanded and measured
+    forward (E1 lateral, E5 Fy: lateral) velocity of the controllers, and their actual step
+    sizes, on the first engine and seed. Returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(folder, exist_ok=True)
+    engine, seed = report["engines"][0], report["seeds"][0]
+    written = []
+    for ex in report["experiments"]:
+        mine = [r for r in runs if r.experiment == ex["id"]]
+        variants = list(dict.fromkeys(r.variant for r in mine))
+        fig, axes = plt.subplots(len(variants), 2, figsize=(12, 2.6 * len(variants) + 0.6), squeeze=False)
+        for row, variant in enumerate(variants):
+            lateral = variant == "lateral" or variant.startswith("Fy")
+            axis = 1 if lateral else 0
+            for r in (r for r in mine if r.variant == variant):
+                path = os.path.join(run_folder(out, engine, seed, r), "timeseries.npz")
+                if not os.path.isfile(path):
+                    continue
+                z = np.load(path)
+                if "step_t" not in z.files or len(z["step_t"]) < 3:
+                    continue
+                t, v = foot_placement_velocity(z["step_t"], z["step_foothold"])
+                axes[row, 0].plot(t, v[:, axis], ".-", ms=2, lw=0.8, label=r.controller)
+                axes[row, 1].plot(z["step_t"], z["step_u_actual"][:, axis], ".-", ms=2, lw=0.8, label=r.controller)
+                if "v_cmd" in z.files:
+                    cmd = z["v_cmd"][:, axis]
+                    axes[row, 0].plot(z["t"][::20], cmd[::20], "k--", lw=0.8)
+            axes[row, 0].set_ylabel(f"{variant or ex['id']}\n{'vy' if lateral else 'vx'} (m/s)")
+            axes[row, 1].set_ylabel("actual step (m)")
+            for a in axes[row]:
+                a.grid(alpha=0.3)
+        axes[0, 0].set_title("velocity from foot placement (dashed: commanded)")
+        axes[0, 1].set_title("actual step size")
+        axes[0, 0].legend(fontsize=7)
+        for a in axes[-1]:
+            a.set_xlabel("time (s)")
+        fig.suptitle(f"{ex['id']}: {ex['title']} ({engine}, seed {seed})")
+        fig.tight_layout()
+        path = os.path.join(folder, f"{ex['id'].lower()}.png")
+        fig.savefig(path, dpi=70)
+        plt.close(fig)
+        written.append(path)
+    return written
