@@ -14,6 +14,7 @@ import sys
 import numpy as np
 
 import robots
+from harness.batch import ONE_THREAD
 from harness.gaits import walking_config
 from wbc.solvers import proxsuite_build
 from wbc.walking import WalkingController
@@ -44,11 +45,12 @@ def test_the_same_qp_solved_by_fresh_controllers_is_identical():
 
 
 def test_a_walk_repeats_bit_for_bit_whatever_the_hash_seed(tmp_path):
-    # --seed 1: the launch perturbation and sensor noise drawn from the seed are part of the run
+    # --seed 1: the launch perturbation and sensor noise drawn from the seed are part of the run;
+    # the second run also has one BLAS thread, as a batch worker does (harness.batch.ONE_THREAD)
     outs = []
-    for hash_seed in ("1", "2"):
+    for hash_seed, threads in (("1", {}), ("2", ONE_THREAD)):
         out = tmp_path / f"hash{hash_seed}"
-        env = {**os.environ, "PYTHONHASHSEED": hash_seed}
+        env = {**os.environ, "PYTHONHASHSEED": hash_seed, **threads}
         res = subprocess.run([sys.executable, script_path("walk"), "--duration", "2.0", "--seed", "1",
                               "--out", str(out)], capture_output=True, text=True, timeout=600, env=env)
         assert res.returncode == 0, res.stderr[-2000:]
