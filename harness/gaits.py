@@ -67,11 +67,16 @@ ROBOT_GAITS = {
     #   (phase 1.5), the COM ran backwards at 0.5 -> 1.3 m/s and Bolt fell at 1.6 s;
     # * swing foot Kp 1000 / Kd 60 (Cassie's 300 / 35): the 0.2 s step of a 1.3 kg robot; at 300
     #   the foot lagged its reference by 1-2 cm, scuffed (touchdowns detected mid-swing), landed
-    #   up to 15 cm from its target, and Bolt fell at 5.8 s (H-LIP at 2.5 s).
-    "bolt": Gait(t_ssp=0.2, z0=0.30, profile="0:0:10,0.2:0:10,0.4:0:10,0:0.15:10", fall_height=0.2,
-                 config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.05, launch_offset=0.03,
+    #   up to 15 cm from its target, and Bolt fell at 5.8 s (H-LIP at 2.5 s);
+    # * swing height 0.08 m (0.05) and swing-foot weight 50 (10): with --seed 2-4 (launch
+    #   velocity 0.07-0.08 m/s forward) the COM reaches 0.6-0.7 m/s before the first touchdown
+    #   (two points cannot stop it while settling), the first step is 0.25-0.3 m, and the swing
+    #   foot, moving forward faster than it lifted, stuck on the floor (2-7 N) while its knee
+    #   extended and lifted the body: touchdown detected at phase 0.5, fell at 0.6-0.7 s.
+    "bolt": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.2:0:8,0:0.2:8", fall_height=0.2,
+                 config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.08, launch_offset=0.03,
                              touchdown_force=1.0, settle_time=0.02, launch_time=0.25,
-                             wbc=dict(swing_foot=(1000.0, 60.0, 10.0)))),
+                             wbc=dict(swing_foot=(1000.0, 60.0, 50.0)))),
     # Go2: trot (diagonal pairs FL+RR, FR+RL as the two virtual legs of a biped). COM 0.31 m
     # standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14). Point feet: no ankle torque to zero.
     "go2": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.5:0:8,0:0.2:8,0:0:0.5:8", fall_height=0.15, kind="trot",
