@@ -25,6 +25,9 @@ full (the gauntlet that accepts a change):
                 (cross-track RMS and max of the COM track)
     g1          the G1, ``--profile 0:0:4,0.4:0:8``, three controllers
     g1-e1       the G1's own E1 (its preset's profile, scaled to its size), three controllers
+    go2         the Go2 trotting, ``--profile 0:0:4,0.5:0:8``, three controllers
+    go2-e1      the Go2 trotting its own profile (0.5 m/s forward, 0.2 m/s sideways, 0.5 rad/s
+                turning), three controllers, MuJoCo and PyBullet
     user-plant  the user plant of tests/test_user_plant.py (stepwise's Cassie renamed, written into
                 DIR/user-plant/ by that test's own writer), E1, three controllers: the plumbing
     plants      randomized plants 0-19 (``--plant-seed N``, all factors), E1, MuJoCo, three controllers
@@ -35,6 +38,7 @@ quick (``--quick``, run before and after each low-level change):
     plants-short  randomized plants 0-3 on the same profile, adaptive-output
     e5-fx50       (as above) adaptive-state
     g1            (as above) adaptive-state
+    go2           (as above) adaptive-state
     square        (as above) adaptive-state, MuJoCo
 
 A row is a scenario x controller x engine: runs, falls, the worst plateau error (largest
@@ -116,6 +120,7 @@ BASELINE_FULL = os.path.join(REPO, "docs", "results", "gauntlet-baseline-full.js
 ENGINES = ("mujoco", "pybullet")
 SHORT_E1 = "0:0:4,0.5:0:4,1.0:0:5,0:0.3:5"  # the quick form's E1 plateaus
 G1_PROFILE = "0:0:4,0.4:0:8"
+GO2_PROFILE = "0:0:4,0.5:0:8"
 PUSH_AT = 6.5  # s since the start: 5 s into walking at 0.5 m/s (settling and launch take 1.5 s)
 FULL_PLANTS = tuple(range(20))
 QUICK_PLANTS = tuple(range(4))
@@ -185,6 +190,9 @@ def full_scenarios(user_plant: tuple[str, str]) -> list[Scenario]:
         Scenario("square", "path.py --path square", "path", ("--path", "square"), engines=ENGINES, kind="path"),
         Scenario("g1", f"G1, --profile {G1_PROFILE}", "walk", ("--robot", "g1", "--profile", G1_PROFILE)),
         Scenario("g1-e1", "G1, its own E1 (preset profile)", "walk", ("--robot", "g1")),
+        Scenario("go2", f"Go2 trot, --profile {GO2_PROFILE}", "walk", ("--robot", "go2", "--profile", GO2_PROFILE)),
+        Scenario("go2-e1", "Go2 trot, its own profile (forward, sideways, turning)", "walk", ("--robot", "go2"),
+                 engines=ENGINES),
         Scenario("user-plant", "user plant of tests/test_user_plant.py, E1", "walk",
                  ("--plant", xml, "--plant-map", toml)),
         # last: the longest scenario (a full gauntlet stopped part way has every other kind)
@@ -201,6 +209,8 @@ def quick_scenarios() -> list[Scenario]:
                  ("--profile", SHORT_E1), ("adaptive-output",), variants=plant_variants(QUICK_PLANTS)),
         e5_scenario("x", 50, ("adaptive-state",)),
         Scenario("g1", f"G1, --profile {G1_PROFILE}", "walk", ("--robot", "g1", "--profile", G1_PROFILE),
+                 ("adaptive-state",)),
+        Scenario("go2", f"Go2 trot, --profile {GO2_PROFILE}", "walk", ("--robot", "go2", "--profile", GO2_PROFILE),
                  ("adaptive-state",)),
         Scenario("square", "path.py --path square", "path", ("--path", "square"), ("adaptive-state",), kind="path"),
     ]

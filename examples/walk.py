@@ -5,6 +5,7 @@
     python examples/walk.py --preset lateral                  # T = 0.4 s, z0 = 0.65 m, lateral plateaus
     python examples/walk.py --payload 10 --profile 0:0:10,1.0:0:20    # E2: unknown 10 kg box
     python examples/walk.py --robot g1                        # the G1's own gait (harness.gaits)
+    python examples/walk.py --robot go2                       # the Go2 trots (diagonal pairs: wbc.trotting)
 
 Per 1 ms control tick (harness.episode): observe (measured state, foot contacts) -> plan
 (gait clock, S2S step from the stepping controller, output references) -> QP (torques) ->
