@@ -35,7 +35,7 @@ def test_gaits_build_a_walking_controller_without_an_example():
     assert (cfg.t_ssp, cfg.z0, cfg.step_width, cfg.zero_stance_ankle_torque) == (0.4, 0.66, 0.24, False)
     assert cfg.controller == "hlip"
     WalkingController(g1, cfg)
-    assert gait("cassie", "lateral").t_ssp == 0.4 and set(ROBOT_GAITS) == {"cassie", "g1", "bolt"}
+    assert gait("cassie", "lateral").t_ssp == 0.4 and set(ROBOT_GAITS) == {"cassie", "g1", "bolt", "go2"}
     with pytest.raises(ValueError, match="--preset lateral is a Cassie gait"):
         gait("g1", "lateral")
     with pytest.raises(ValueError, match="no gait for robot 'atlas'"):
