@@ -45,13 +45,25 @@ log = logging.getLogger(__name__)
 
 def trotting_wbc_config() -> WbcConfig:
     """QP gains for trotting: :func:`wbc.walking.walking_wbc_config` with stiffer swing-foot
-    feedback (a point foot on a light leg; see :class:`TrottingConfig`)."""
+    and COM feedback.
+
+    Measured on the Go2, MuJoCo, adaptive-state, ``--profile 0:0:4,0.5:0:8``:
+
+    * swing foot Kp 1000 / Kd 63 (300 / 35 before): the 0.2 s swing of a light leg lagged, the
+      feet landed 2 cm short of the target and the 0.5 m/s plateau was -0.100 m/s off (with
+      1000 / 63: landing error 0.7 cm, -0.029 m/s);
+    * COM Kp 600 / Kd 49 (60 / 12 before): the COM sat 1.0 cm above z0 (the QP's own model
+      too; standing, 6 mm above its reference), at 240 / 31 0.43 cm, at 600 / 49 0.15 cm RMS
+      (max 0.83 cm; PyBullet 0.12 / 0.20 cm); the velocities moved by less than 0.003 m/s.
+    """
     cfg = walking_wbc_config()
     cfg.swing_foot = Gains(SWING_KP, SWING_KD, 10.0)
+    cfg.com = Gains(COM_KP, COM_KD, cfg.com.weight)
     return cfg
 
 
 SWING_KP, SWING_KD = 1000.0, 63.0
+COM_KP, COM_KD = 600.0, 49.0
 
 
 @dataclass
