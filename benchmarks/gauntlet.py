@@ -28,6 +28,9 @@ full (the gauntlet that accepts a change):
     go2         the Go2 trotting, ``--profile 0:0:4,0.5:0:8``, three controllers
     go2-e1      the Go2 trotting its own profile (0.5 m/s forward, 0.2 m/s sideways, 0.5 rad/s
                 turning), three controllers, MuJoCo and PyBullet
+    bolt        Bolt (point feet), ``--profile 0:0:4,0.2:0:8``, three controllers, MuJoCo and PyBullet
+    bolt-e1     Bolt's own profile (in place, 0.2 m/s forward, 0.2 m/s sideways), three controllers,
+                MuJoCo and PyBullet
     user-plant  the user plant of tests/test_user_plant.py (stepwise's Cassie renamed, written into
                 DIR/user-plant/ by that test's own writer), E1, three controllers: the plumbing
     plants      randomized plants 0-19 (``--plant-seed N``, all factors), E1, MuJoCo, three controllers
@@ -39,6 +42,7 @@ quick (``--quick``, run before and after each low-level change):
     e5-fx50       (as above) adaptive-state
     g1            (as above) adaptive-state
     go2           (as above) adaptive-state
+    bolt          (as above) adaptive-state, MuJoCo
     square        (as above) adaptive-state, MuJoCo
 
 A row is a scenario x controller x engine: runs, falls, the worst plateau error (largest
@@ -121,6 +125,7 @@ ENGINES = ("mujoco", "pybullet")
 SHORT_E1 = "0:0:4,0.5:0:4,1.0:0:5,0:0.3:5"  # the quick form's E1 plateaus
 G1_PROFILE = "0:0:4,0.4:0:8"
 GO2_PROFILE = "0:0:4,0.5:0:8"
+BOLT_PROFILE = "0:0:4,0.2:0:8"
 PUSH_AT = 6.5  # s since the start: 5 s into walking at 0.5 m/s (settling and launch take 1.5 s)
 FULL_PLANTS = tuple(range(20))
 QUICK_PLANTS = tuple(range(4))
@@ -193,6 +198,10 @@ def full_scenarios(user_plant: tuple[str, str]) -> list[Scenario]:
         Scenario("go2", f"Go2 trot, --profile {GO2_PROFILE}", "walk", ("--robot", "go2", "--profile", GO2_PROFILE)),
         Scenario("go2-e1", "Go2 trot, its own profile (forward, sideways, turning)", "walk", ("--robot", "go2"),
                  engines=ENGINES),
+        Scenario("bolt", f"Bolt, --profile {BOLT_PROFILE}", "walk", ("--robot", "bolt", "--profile", BOLT_PROFILE),
+                 engines=ENGINES),
+        Scenario("bolt-e1", "Bolt, its own profile (in place, forward, sideways)", "walk", ("--robot", "bolt"),
+                 engines=ENGINES),
         Scenario("user-plant", "user plant of tests/test_user_plant.py, E1", "walk",
                  ("--plant", xml, "--plant-map", toml)),
         # last: the longest scenario (a full gauntlet stopped part way has every other kind)
@@ -211,6 +220,8 @@ def quick_scenarios() -> list[Scenario]:
         Scenario("g1", f"G1, --profile {G1_PROFILE}", "walk", ("--robot", "g1", "--profile", G1_PROFILE),
                  ("adaptive-state",)),
         Scenario("go2", f"Go2 trot, --profile {GO2_PROFILE}", "walk", ("--robot", "go2", "--profile", GO2_PROFILE),
+                 ("adaptive-state",)),
+        Scenario("bolt", f"Bolt, --profile {BOLT_PROFILE}", "walk", ("--robot", "bolt", "--profile", BOLT_PROFILE),
                  ("adaptive-state",)),
         Scenario("square", "path.py --path square", "path", ("--path", "square"), ("adaptive-state",), kind="path"),
     ]
