@@ -110,6 +110,9 @@ def e4_fixed_point(z: Mapping[str, np.ndarray], res: dict, v_des: float = 1.0, b
     x, u = z["step_x_sagittal"], z["step_u_actual"][:, 0]
     keep = slice(len(x) // 3, None)  # the steady part
     phi = np.column_stack([x[keep][:-1], u[keep][:-1], np.ones(len(x[keep]) - 1)])
+    # on a converged orbit the steps barely vary: the fit is then ill-posed (its condition number
+    # says so; above 1e3 the identified model's figure is not to be read)
+    out["identified_fit_condition"] = float(np.linalg.cond(phi))
     theta, *_ = np.linalg.lstsq(phi, x[keep][1:], rcond=None)
     fitted = planners.S2SModel(theta[:2].T, theta[2], theta[3])
     _, u_f = planners.bias_fixed_point(fitted, gain, orbit.x, orbit.u, np.array([0.0, bias]))

@@ -27,8 +27,9 @@ from .experiments import run_metrics
 
 #: within this of the paper's number (m/s) a velocity figure reproduces it (the issue's tolerance)
 TOL = 0.05
-#: H-LIP "fails" (E2, E6): it falls, or misses the fastest plateau by more than this (m/s)
-FAIL_ERROR = 0.1
+#: H-LIP "fails" (E2, E6: "falls or diverges"): it falls, or misses a plateau by more than this
+#: (m/s; a quarter of the fastest command: it walks at another speed, not near the commanded one)
+FAIL_ERROR = 0.25
 #: E7: a run whose velocity error, after its first 2 s on a plateau, exceeds this (m/s) or that
 #: falls has an unstable transient
 UNSTABLE_ERROR = 0.3
@@ -92,7 +93,7 @@ CLAIMS: dict[str, Claim] = {c.id: c for c in (
           "controllers still reach the commanded speed, H-LIP fails to stabilise high-speed walking",
           "H-LIP fails at 1.0 m/s; adaptive converges within 10 s",
           "worst plateau error", "m/s",
-          {"hlip": Expectation("fails", f"falls, or misses 1.0 m/s by more than {FAIL_ERROR} m/s"),
+          {"hlip": Expectation("fails", f"falls, or misses a plateau by more than {FAIL_ERROR} m/s"),
            "adaptive-state": _TRACK, "adaptive-output": _TRACK}),
     Claim("E3", "leg masses and inertias x2.5",
           "state tracking: the commanded step converges to u*, the actual one keeps an offset; output "
@@ -122,7 +123,7 @@ CLAIMS: dict[str, Claim] = {c.id: c for c in (
           "speed; the adaptive controllers track the commanded speed",
           "H-LIP fails at 1.0 m/s; adaptive tracks (Fig. 9)",
           "worst plateau error", "m/s",
-          {"hlip": Expectation("fails", f"falls, or misses 1.0 m/s by more than {FAIL_ERROR} m/s"),
+          {"hlip": Expectation("fails", f"falls, or misses a plateau by more than {FAIL_ERROR} m/s"),
            "adaptive-state": _TRACK, "adaptive-output": _TRACK}),
     Claim("E7", "adaptation gain (safeguards off: the paper's plain laws)",
           "a larger Gamma converges faster but risks unstable transients; output tracking is more "

@@ -23,6 +23,8 @@ log = logging.getLogger(__name__)
 
 ENGINE_ORDER = ("mujoco", "pybullet")
 CONTROLLER_ORDER = ("hlip", "adaptive-state", "adaptive-output")
+#: the walking-quality figures a row carries in its notes
+QUALITY_NOTES = ("com_height_error_rms_m", "pelvis_roll_max_deg", "pelvis_pitch_max_deg", "landing_error_median_m")
 
 
 def run_folder(out: str, engine: str, seed: int, run: PaperRun) -> str:
@@ -125,14 +127,15 @@ def _row(claim, variant: str, engine: str, controller: str, runs: list[dict], pe
         notes["unstable_runs"] = sum(bool(r.get("unstable")) for r in runs)
     fps = [r["fixed_point"] for r in runs if r.get("fixed_point")]
     if fps:
-        for key in ("formula_hlip_model_error", "formula_identified_model_error"):
-            vals = [f[key] for f in fps if f.get(key) is not None]
+        for key in ("formula_hlip_model_error", "formula_identified_model_error", "identified_fit_condition"):
+            vals = [f[key] for f in fps if f.get(key) is not None
+                    and (key != "formula_identified_model_error" or f.get("identified_fit_condition", 0.0) < 1e3)]
             if vals:
                 notes[key] = float(np.mean(vals))
-    com = [r["quality"].get("com_height_error_rms_m") for r in runs if r.get("quality")]
-    com = [c for c in com if c is not None]
-    if com:
-        notes["com_height_error_rms_m"] = float(np.mean(com))
+    for key in QUALITY_NOTES:  # the walking quality (harness.quality), mean over the runs
+        vals = [r["quality"][key] for r in runs if (r.get("quality") or {}).get(key) is not None]
+        if vals:
+            notes[key] = float(np.mean(vals))
     if notes:
         row["notes"] = notes
     return row
@@ -310,11 +313,16 @@ def readme_section(report: dict, source: str) -> str:
     if e1 is not None:
         lines += ["**E1**, error per plateau (m/s, measured - commanded: ex / ey; mean over the seeds; sagittal "
                   "plateaus 0, 0.5, 1.0 m/s forward, 0.3 m/s sideways; lateral 0, 0.2, 0.4 m/s sideways):", "",
-                  "| gait | engine | controller | plateau errors | falls | verdict |", "|---|---|---|---|---|---|"]
+                  "| gait | engine | controller | plateau errors | falls | verdict | COM height err RMS | roll / pitch max "
+                  "| landing err median |", "|---|---|---|---|---|---|---|---|---|"]
         for r in e1["results"]:
             errs = ", ".join(_err(e) for e in r.get("plateau_errors") or []) or "--"
+            n = r.get("notes") or {}
+            q = [n.get(k) for k in QUALITY_NOTES]
+            quality = ("-- | -- | --" if None in q else
+                       f"{q[0] * 100:.2f} cm | {q[1]:.1f} / {q[2]:.1f} deg | {q[3] * 100:.2f} cm")
             lines.append(f"| {r['variant']} | {r['engine']} | {r['controller']} | {errs} | {r['falls']}/{r['runs']} | "
-                         f"{r['verdict']} |")
+                         f"{r['verdict']} | {quality} |")
         lines.append("")
     lines += ["**E1-E7**, each experiment's own measure (the signed mean of the largest row; E7: the smallest "
               "unstable Gamma) and the verdict against the paper's claim, variants folded (the worst verdict):", "",
