@@ -26,7 +26,7 @@ from harness.results import RunGuard, WallClock, close_all, exit_status, finish,
 
 def main(argv: list[str] | None = None) -> dict:
     # ---- the command line (checked before any heavy import: --help is fast)
-    p = parser("walk", __doc__.splitlines()[0], robots=tuple(ROBOT_GAITS), default_duration=0.0)
+    p = parser("walk", __doc__.splitlines()[0], robots=tuple(ROBOT_GAITS), default_duration=0.0, spec_files=True)
     p.add_argument("--controller", default="adaptive-state", choices=CONTROLLERS,
                    help="stepping controller (default %(default)s)")
     p.add_argument("--preset", default="sagittal", choices=sorted(PRESETS), help="gait and profile of E1")

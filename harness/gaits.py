@@ -12,6 +12,7 @@ Importing this module imports nothing heavy (the configuration classes load on c
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 
@@ -85,9 +86,24 @@ ROBOT_GAITS = {
 }
 
 
+#: the derived gaits of spec files, by (path, modification time): deriving loads the model
+_SPEC_GAITS: dict[tuple[str, int], Gait] = {}
+
+
 def gait(robot: str, preset: str = "sagittal") -> Gait:
-    """The gait of ``robot`` (a name of :data:`ROBOT_GAITS`); Cassie walks ``preset``
-    (:data:`PRESETS`), the other robots only their own. ValueError names a bad robot or preset."""
+    """The gait of ``robot`` (a name of :data:`ROBOT_GAITS`, or a robot spec ``*.toml`` file:
+    :func:`spec_gait`); Cassie walks ``preset`` (:data:`PRESETS`), the other robots only their
+    own. ValueError names a bad robot or preset."""
+    if isinstance(robot, str) and robot.lower().endswith(".toml"):
+        if preset != "sagittal":
+            raise ValueError(f"--preset {preset} is a Cassie gait; a spec file's robot walks its own [gait]")
+        key = (os.path.abspath(robot), os.stat(robot).st_mtime_ns) if os.path.isfile(robot) else None
+        if key is None or key not in _SPEC_GAITS:
+            g = spec_gait(robot)
+            if key is None:
+                return g
+            _SPEC_GAITS[key] = g
+        return _SPEC_GAITS[key]
     if robot not in ROBOT_GAITS:
         raise ValueError(f"no gait for robot {robot!r}; gaits: {', '.join(ROBOT_GAITS)}")
     if preset not in PRESETS:
@@ -112,6 +128,10 @@ def walking_config(robot: str, preset: str = "sagittal", t_ssp: float | None = N
     config = {**g.config, **fields}
     if isinstance(config.get("wbc"), dict):  # task gains that differ from walking_wbc_config's
         config["wbc"] = wbc_config(config["wbc"])
+    if isinstance(config.get("step_limits"), dict):
+        import planners
+
+        config["step_limits"] = planners.StepLimits(**config["step_limits"])
     return (TrottingConfig if g.kind == "trot" else WalkingConfig)(t_ssp=g.t_ssp if t_ssp is None else t_ssp, z0=g.z0 if z0 is None else z0,
                          **config)
 
@@ -131,3 +151,101 @@ def wbc_config(gains: dict):
         if not isinstance(value, (tuple, list)) or len(value) != 3:
             raise ValueError(f"wbc.{name}: expected (kp, kd, weight), got {value!r}")
     return dataclasses.replace(base, **{name: Gains(*value) for name, value in gains.items()})
+
+
+# ---------------------------------------------------------------------- a user's biped
+#: lambda T = sqrt(g / z0) T of a derived gait: Bolt's 1.14 (Cassie's E1: 1.08)
+DERIVED_LAMBDA_T = 1.14
+#: a point-foot biped's COM may stand this far (m) in front of or behind the line between its
+#: feet: Bolt with its COM 2.3 cm behind the line pitched over before its first step
+POINT_FEET_COM_TOLERANCE = 0.01
+
+
+def spec_gait(path: str) -> Gait:
+    """The gait of the biped a robot spec file describes: its ``[gait]`` table
+    (:class:`robots.spec.GaitSpec`), each missing value derived from the model at its
+    standing pose (COM height h, lateral distance between the feet w, base height b, weight m g):
+
+    * ``z0`` 0.9 h; ``T`` from lambda T = 1.14 (Bolt's), rounded to 10 ms, in [0.1, 1] s;
+    * ``step_width`` 0.8 w; ``step_limits``: sagittal 1.1 z0, lateral [0.25 w, 2 w];
+    * ``swing_height`` 0.27 z0 (Bolt's 0.08 m, Cassie's 0.2 m); ``fall_height`` 0.55 b;
+      ``touchdown_force`` 0.08 m g;
+    * ``profile``: 4 s in place, 8 s forward and 8 s sideways at v = 0.67 z0 / s (0.2 m/s for Bolt);
+    * point feet (one contact point each, like Bolt): no ankle torque to zero, a short settle
+      (0.02 s) and launch (0.25 s, COM 0.1 z0 inside the stance foot), swing-foot feedback
+      Kp 40 / T^2, Kd 1.9 sqrt(Kp), weight 50 (Bolt's 1000 / 60 / 50 at T = 0.2 s); line feet (two points) walk
+      Cassie's way, with a passive stance ankle; flat feet keep their ankle torque.
+
+    What walking needs and cannot derive is checked, each with a one-line ValueError
+    (:class:`robots.SpecError`) naming the spec field: two feet named ``left`` and ``right``, each
+    placed by at least 3 actuated joints, and for point feet the COM above the line between
+    them (within 1 cm) at the standing pose.
+    """
+    import numpy as np
+
+    import robots
+    from robots.spec import SpecError, load_gait_spec, load_spec
+
+    spec, _, _ = load_spec(path)
+    given = load_gait_spec(path)
+    names = sorted(f.name for f in spec.feet)
+    if names != ["left", "right"]:
+        raise SpecError(f"feet: walking needs two feet named 'left' and 'right', the spec has {names}")
+    try:
+        robot = robots.load(path)
+    except (FileNotFoundError, RuntimeError) as err:
+        raise SpecError(f"{os.path.basename(path)}: {str(err).splitlines()[0]}") from None
+    from wbc.controller import leg_chain
+
+    actuated = set(robot.actuated_joints)
+    for foot in ("left", "right"):
+        motors = [robot.model.names[j] for j in reversed(leg_chain(robot, foot)) if robot.model.names[j] in actuated]
+        if len(motors) < 3:
+            raise SpecError(f"actuated: foot {foot!r} is placed by {len(motors)} actuated joints "
+                            f"({', '.join(motors) or 'none'}); walking needs at least 3 per leg")
+    q = robot.q_stand
+    com = robot.com(q)
+    soles = {f: robot.frame_position(q, f"{f}-sole") for f in ("left", "right")}
+    ground = min(p[2] for p in soles.values())
+    height = float(com[2] - ground)
+    width = float(abs(soles["left"][1] - soles["right"][1]))
+    if width <= 0.0:
+        raise SpecError("stand: the feet stand at the same lateral position; a biped needs them apart")
+    points = {len(pts) for pts in robot.feet.values()}
+    point_feet = points == {1}
+    if point_feet:
+        mid = (soles["left"] + soles["right"]) / 2
+        line = soles["left"] - soles["right"]
+        normal = np.array([-line[1], line[0]]) / np.hypot(line[0], line[1])
+        offset = float(normal @ (com[:2] - mid[:2]))
+        if abs(offset) > POINT_FEET_COM_TOLERANCE:
+            raise SpecError(f"stand: the COM stands {100 * offset:+.1f} cm off the line between the point feet "
+                            f"(at most {100 * POINT_FEET_COM_TOLERANCE:g} cm: two points cannot hold it); "
+                            "change stand.angles")
+    z0 = given.z0 if given.z0 is not None else round(0.9 * height, 3)
+    if given.T is not None:
+        t_ssp = given.T
+    else:
+        t_ssp = float(min(max(round(DERIVED_LAMBDA_T * np.sqrt(z0 / 9.81), 2), 0.1), 1.0))
+    lim = given.step_limits
+    limits = dict(sagittal_max=lim.sagittal_max if lim.sagittal_max is not None else round(1.1 * z0, 3),
+                  lateral_min=lim.lateral_min if lim.lateral_min is not None else round(0.25 * width, 3),
+                  lateral_max=lim.lateral_max if lim.lateral_max is not None else round(2.0 * width, 3))
+    if limits["lateral_min"] > limits["lateral_max"]:
+        raise SpecError(f"gait.step_limits: lateral_min {limits['lateral_min']:g} exceeds lateral_max "
+                        f"{limits['lateral_max']:g} (one of them derived from the feet {width:.3f} m apart)")
+    step_width = given.step_width if given.step_width is not None else round(0.8 * width, 3)
+    v = round(0.67 * z0, 2)
+    profile = given.profile if given.profile is not None else f"0:0:4,{v:g}:0:8,0:{v:g}:8"
+    base_height = float(q[2] - ground)
+    config = dict(step_width=step_width, z_max=given.swing_height if given.swing_height is not None else round(0.27 * z0, 3),
+                  touchdown_force=(given.touchdown_force if given.touchdown_force is not None
+                                   else round(0.08 * robot.total_mass * 9.81, 2)),
+                  step_limits=limits, zero_stance_ankle_torque=points == {2})
+    if point_feet:
+        kp = 40.0 / t_ssp**2
+        config.update(settle_time=0.02, launch_time=0.25, launch_offset=round(0.1 * z0, 3),
+                      wbc=dict(swing_foot=(float(round(kp)), float(round(1.9 * np.sqrt(kp), 1)), 50.0)))
+    return Gait(t_ssp=t_ssp, z0=z0, profile=profile,
+                fall_height=given.fall_height if given.fall_height is not None else round(0.55 * base_height, 3),
+                config=config)

@@ -30,6 +30,16 @@ The same spec loads from a small TOML file (:func:`load_spec`)::
     height = 0.32
     angles = { FL_HFE = 0.6, FL_KFE = -1.2 }
 
+An optional ``[gait]`` table says how a biped walks (``walk.py --robot my_robot.toml``); every
+key may be left out and is then derived from the model (``harness.gaits.spec_gait``), see
+:class:`GaitSpec`::
+
+    [gait]
+    T = 0.2                             # step time, s
+    z0 = 0.3                            # COM height above the stance foot, m
+    step_width = 0.2                    # lateral step of the gait's period-2 orbit, m
+    step_limits = { sagittal_max = 0.3, lateral_min = 0.05, lateral_max = 0.4 }
+
 Every check raises :class:`SpecError` (a ValueError) whose message starts with the bad field,
 e.g. ``feet[1].body: no link 'FR_FOT' in bolt.urdf``.
 """
@@ -101,6 +111,62 @@ class StandSpec:
     height: float
     angles: dict[str, float] = field(default_factory=dict)
     free_joints: list[str] = field(default_factory=list)
+
+
+@dataclass
+class StepLimitsSpec:
+    """Step-size limits of a gait, m (None: derived). ``|u_x| <= sagittal_max``; the lateral step
+    ``|u_y|`` in ``[lateral_min, lateral_max]``."""
+
+    sagittal_max: float | None = None
+    lateral_min: float | None = None
+    lateral_max: float | None = None
+
+
+@dataclass
+class GaitSpec:
+    """How a biped walks: the spec file's optional ``[gait]`` table. Every field may be left out
+    (None): ``harness.gaits.spec_gait`` then derives it from the model.
+
+    Attributes:
+        T: single-support (step) time, s.
+        z0: COM height above the stance foot, m.
+        step_width: lateral step of the period-2 orbit when stepping in place, m.
+        swing_height: peak of the swing foot's Bezier (its ``z_max``), m.
+        step_limits: see :class:`StepLimitsSpec`.
+        profile: the default velocity plateaus, ``"vx:vy:seconds,..."``.
+        fall_height: the base below this height above the floor has fallen, m.
+        touchdown_force: normal force on the swing foot that ends a step, N.
+    """
+
+    T: float | None = None
+    z0: float | None = None
+    step_width: float | None = None
+    swing_height: float | None = None
+    step_limits: StepLimitsSpec = field(default_factory=StepLimitsSpec)
+    profile: str | None = None
+    fall_height: float | None = None
+    touchdown_force: float | None = None
+
+    def validate(self) -> None:
+        """Check the values given; raise :class:`SpecError` naming the field (``gait.T``...)."""
+        for name in ("T", "z0", "step_width", "swing_height", "fall_height", "touchdown_force"):
+            value = getattr(self, name)
+            if value is not None:
+                _number(f"gait.{name}", value, low=0.0, strict=name != "touchdown_force")
+        if self.T is not None and not 0.1 <= self.T <= 1.0:
+            raise SpecError(f"gait.T: must be in [0.1, 1] s, got {self.T!r}")
+        if not isinstance(self.step_limits, StepLimitsSpec):
+            raise SpecError(f"gait.step_limits: expected a table, got {self.step_limits!r}")
+        for name in ("sagittal_max", "lateral_min", "lateral_max"):
+            value = getattr(self.step_limits, name)
+            if value is not None:
+                _number(f"gait.step_limits.{name}", value, low=0.0, strict=name != "lateral_min")
+        lo, hi = self.step_limits.lateral_min, self.step_limits.lateral_max
+        if lo is not None and hi is not None and lo > hi:
+            raise SpecError(f"gait.step_limits.lateral_min: {lo!r} exceeds lateral_max {hi!r}")
+        if self.profile is not None and (not isinstance(self.profile, str) or not self.profile.strip()):
+            raise SpecError(f"gait.profile: expected plateaus \"vx:vy:seconds,...\", got {self.profile!r}")
 
 
 @dataclass
@@ -280,6 +346,7 @@ def spec_from_dict(table: dict[str, Any]) -> tuple[RobotSpec, dict[str, str]]:
     if not isinstance(table, dict):
         raise SpecError(f"spec: expected a table, got {table!r}")
     table = dict(table)
+    table.pop("gait", None)  # how it walks: gait_spec_from_dict (not part of the model's spec)
     sources = {k: table.pop(k) for k in ("urdf", "mjcf") if k in table}
     for k, v in sources.items():
         _name(k, v)
@@ -316,3 +383,27 @@ def load_spec(path: str) -> tuple[RobotSpec, str, str]:
         raise SpecError(f"{kind}: file not found: {file}")
     spec.mesh_dirs = [os.path.join(here, os.path.expanduser(os.path.expandvars(d))) for d in spec.mesh_dirs]
     return spec, file, kind
+
+
+def gait_spec_from_dict(table: dict[str, Any]) -> GaitSpec:
+    """The validated :class:`GaitSpec` of a parsed spec file's ``[gait]`` table (an empty one if
+    there is none); unknown keys raise :class:`SpecError` naming them."""
+    gait = table.get("gait", {}) if isinstance(table, dict) else {}
+    spec = _from_table(GaitSpec, gait, "gait",
+                       nested={"step_limits": lambda v, where: _from_table(StepLimitsSpec, v, where)})
+    spec.validate()
+    return spec
+
+
+def load_gait_spec(path: str) -> GaitSpec:
+    """The :class:`GaitSpec` of a spec TOML file (its ``[gait]`` table; all fields None without one)."""
+    import tomllib
+
+    if not os.path.isfile(path):
+        raise SpecError(f"spec file not found: {path}")
+    try:
+        with open(path, "rb") as fh:
+            table = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as err:
+        raise SpecError(f"{path}: not valid TOML ({err})") from None
+    return gait_spec_from_dict(table)
