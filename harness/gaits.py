@@ -54,10 +54,13 @@ ROBOT_GAITS = {
     # and swing-foot orientation tasks keep their yaw rows beside the hip-yaw outputs
     # (hip_yaw_owns_yaw=False): with the handover the G1 fell at 3.2 s of --profile
     # 0:0:4,0.4:0:8 (MuJoCo, adaptive-state), without it at 6.2 s; it falls either way (its
-    # waist roll and pitch motors, 35 N m, saturate on 20-80 % of the ticks).
+    # waist roll and pitch motors, 35 N m, saturate on 20-80 % of the ticks). The posture task
+    # holds the waist and arms (actuated joints 12-28) with weight 0.1, the legs 0.02 as before:
+    # the torso above the waist is then held (at 0.02 everywhere it fell at 6.2 s; 0.05 and 0.1
+    # walk the 12 s, 0.15 fell at 11.6 s, 0.3 at 11.9 s, 0.6 at 3.4 s; MuJoCo, adaptive-state).
     "g1": Gait(t_ssp=0.4, z0=0.66, profile="0:0:10,0.4:0:10,0.8:0:10,0:0.3:10", fall_height=0.45,
                config=dict(zero_stance_ankle_torque=False, step_width=0.24, z_max=0.1, launch_offset=0.04,
-                           hip_yaw_owns_yaw=False)),
+                           hip_yaw_owns_yaw=False, wbc=dict(posture=(50.0, 10.0, (0.02,) * 12 + (0.1,) * 17)))),
     # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
     # feet: no ankle torque to zero (the nearest motor is the knee). Speeds scaled by leg length
     # (0.4 / 0.9 of Cassie's). Two points span no support area, so it cannot stand while
