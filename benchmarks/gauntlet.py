@@ -21,6 +21,8 @@ full (the gauntlet that accepts a change):
                 three controllers, MuJoCo; drift (m/s, steps 0-80 and 80-100) as e5 measures it
     push-fwd, push-side
                 40 N for 0.2 s on the pelvis, forward / sideways, at t = 6.5 s while walking 0.5 m/s
+    e6-down     E6's downhill walk (floor descending 0.1 rad, plateaus 0 / 0.5 / 1.0 m/s), three
+                controllers, MuJoCo
     square      ``examples/path.py --path square``, three controllers, MuJoCo and PyBullet
                 (cross-track RMS and max of the COM track)
     g1          the G1, ``--profile 0:0:4,0.4:0:8``, three controllers
@@ -192,6 +194,10 @@ def full_scenarios(user_plant: tuple[str, str]) -> list[Scenario]:
         e5_scenario("x", 50, CONTROLLERS), e5_scenario("x", 100, CONTROLLERS),
         e5_scenario("y", 25, CONTROLLERS), e5_scenario("y", 50, CONTROLLERS),
         push_scenario("push-fwd", 40, 0), push_scenario("push-side", 0, 40),
+        # E6 downhill: with the low level of 531b451 every controller falls 1.6 s into the ramp to 1 m/s
+        # (the paper report of 2026-12-17, docs/results/paper); on 2026-12-12 none did
+        Scenario("e6-down", "E6: floor descending 0.1 rad, 0 / 0.5 / 1.0 m/s forward", "walk",
+                 ("--slope", "0.1", "--profile", "0:0:10,0.5:0:10,1.0:0:10")),
         Scenario("square", "path.py --path square", "path", ("--path", "square"), engines=ENGINES, kind="path"),
         Scenario("g1", f"G1, --profile {G1_PROFILE}", "walk", ("--robot", "g1", "--profile", G1_PROFILE)),
         Scenario("g1-e1", "G1, its own E1 (preset profile)", "walk", ("--robot", "g1")),

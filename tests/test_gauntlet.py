@@ -166,7 +166,7 @@ def test_scenario_lists_and_run_names():
     assert g.scenario_names(True) == ["e1-short", "plants-short", "e5-fx50", "g1", "go2", "bolt", "square"]
     assert len(quick) == 3 + 4 + 1 + 1 + 1 + 1 + 1
     full = g.make_specs(g.full_scenarios(("u.xml", "u.toml")), "/tmp/g", None)
-    assert len({s.out for s in full}) == len(full) == 6 + 60 + 12 + 6 + 6 + 3 + 3 + 3 + 3 + 6 + 6 + 6
+    assert len({s.out for s in full}) == len(full) == 6 + 60 + 12 + 6 + 3 + 6 + 3 + 3 + 3 + 3 + 6 + 6 + 6
     assert {s.out for s in quick}.isdisjoint(g.make_specs(g.quick_scenarios(), "/tmp/g", 4.0)[i].out
                                             for i in range(len(quick)))   # a --duration run never reuses a folder
     user = next(s for s in full if s.labels["scenario"] == "user-plant")
