@@ -327,7 +327,7 @@ def judge(claim: Claim, controller: str, runs: list[dict], peers: Mapping[str, l
     if exp.kind == "fails":
         ok = [r["fell"] or (r.get("value") is not None and r["value"] > FAIL_ERROR) for r in runs]
         if all(ok):
-            return "reproduced", (f"fell in {falls} of {len(runs)}" if falls else
+            return "reproduced", (f"fell in {falls} of {len(runs)} (at {_fall_times(runs)})" if falls else
                                   f"misses by {mean:.3f} m/s (> {FAIL_ERROR})")
         return "differs", (f"walks: {mean:.3f} m/s worst error, no fall in {len(runs) - falls} of {len(runs)} runs"
                            if mean is not None else "not measured")

@@ -156,11 +156,13 @@ def _e7_summary_rows(rows: list[dict], engines: list[str]) -> list[dict]:
             unstable_at[(e, c)] = min(bad) if bad else None
             stable = [(g, r["mean"]) for g, r in mine if r["verdict"] == "converges" and r["mean"] is not None]
             faster = len(stable) >= 2 and stable[-1][1] <= stable[0][1]
+            last_stable = [r for g, r in mine if r["verdict"] == "converges"][-1:]
+            peak = (last_stable[0].get("notes") or {}).get("transient_peak_m_per_s") if last_stable else None
             out.append({"variant": "all gains", "engine": e, "controller": c, "runs": sum(r["runs"] for _, r in mine),
                         "falls": sum(r["falls"] for _, r in mine), "fall_time_s": [],
                         "mean": unstable_at[(e, c)], "spread": _spread([]), "measure": "smallest unstable Gamma",
                         "gains": [g for g, _ in mine], "faster_with_gain": faster,
-                        "convergence_s": {f"{g:g}": t for g, t in stable}})
+                        "convergence_s": {f"{g:g}": t for g, t in stable}, "peak_at_largest_stable": peak})
     for row in out:
         e, c = row["engine"], row["controller"]
         g_un = unstable_at.get((e, c))
@@ -171,10 +173,21 @@ def _e7_summary_rows(rows: list[dict], engines: list[str]) -> list[dict]:
                        f"no unstable transient up to Gamma = {max(row['gains']):g} I (peak error <= {UNSTABLE_ERROR})")
         reasons.append("converges faster with a larger gain below it" if row["faster_with_gain"] else
                        "no faster convergence with the gain")
-        if c == "adaptive-output":
-            more = g_un is not None and (other is None or g_un <= other)
+        if c == "adaptive-output":  # the paper: output tracking is the more sensitive to the gain
+            peak, peak_state = row.get("peak_at_largest_stable"), None
+            state_row = next((r for r in out if r["engine"] == e and r["controller"] == "adaptive-state"), None)
+            if state_row is not None:
+                peak_state = state_row.get("peak_at_largest_stable")
+            if g_un is not None and other is not None and g_un < other:
+                more, why = True, f"unstable at a smaller gain than state tracking (Gamma {other:g} I)"
+            elif g_un is not None and g_un == other and peak is not None and peak_state is not None:
+                more = peak > peak_state
+                why = (f"unstable at the same gain as state tracking; its transient below it "
+                       f"{peak:.3f} against {peak_state:.3f} m/s")
+            else:
+                more, why = False, "not unstable before state tracking"
             ok = ok and more
-            reasons.append("no later than state tracking" if more else "later than state tracking")
+            reasons.append(why)
         row["verdict"], row["reason"] = ("reproduced" if ok else "differs"), "; ".join(reasons)
     return out
 
