@@ -55,7 +55,8 @@ class Expectation:
       * ``"tracks"``: no run falls and the measure's mean is within :data:`TOL` of 0;
       * ``"fails"``: every run falls or its measure exceeds :data:`FAIL_ERROR`;
       * ``"exceeds"``: the measure's mean magnitude exceeds ``value`` (E4: the error beyond the bias);
-      * ``"worse"``: the measure's mean exceeds the adaptive controllers' (E1, E5: H-LIP drifts more);
+      * ``"worse"``: a fall, or the measure's mean exceeds both the adaptive controllers' and
+        :data:`TOL` (E1, E5: H-LIP misses or drifts visibly more);
       * ``"steps"``: E3's step offsets (see :func:`judge`);
       * ``"converges"``: E7, below the gain at which the transient becomes unstable;
       * ``"none"``: the paper shows nothing for this controller here.
@@ -86,7 +87,7 @@ CLAIMS: dict[str, Claim] = {c.id: c for c in (
           "reach the commanded velocity on every plateau, for P1 (sagittal) and P2 (lateral) orbits",
           "adaptive error near 0 at every plateau (Fig. 3; no figure given)",
           "worst plateau error (largest |component|, velocity from foot placement over the last 3 s)", "m/s",
-          {"hlip": Expectation("worse", "larger error than the adaptive controllers"),
+          {"hlip": Expectation("worse", f"larger error than the adaptive controllers, beyond {TOL} m/s"),
            "adaptive-state": _TRACK, "adaptive-output": _TRACK}),
     Claim("E2", "heavy load",
           "an unknown 10 kg box on the pelvis (30 % of the mass): the COM height sags, the adaptive "
@@ -346,8 +347,10 @@ def judge(claim: Claim, controller: str, runs: list[dict], peers: Mapping[str, l
             return "reproduced", f"fell in {falls} of {len(runs)} (at {_fall_times(runs)})"
         if mean is None or peer is None:
             return "differs", "not measured"
-        if mean > peer:
+        if mean > peer and mean > TOL:
             return "reproduced", f"{mean:.3f} m/s against {peer:.3f} for the adaptive controllers"
+        if mean > peer:
+            return "differs", f"{mean:.3f} m/s: above the adaptive controllers' {peer:.3f}, but within {TOL}"
         return "differs", f"{mean:.3f} m/s, not above the adaptive controllers' {peer:.3f}"
     if exp.kind == "steps":
         return _judge_steps(controller, runs, peers, falls)

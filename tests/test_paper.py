@@ -73,6 +73,7 @@ def test_verdicts_follow_the_claims():
     peers = {"adaptive-state": _runs([0.02]), "adaptive-output": _runs([0.01])}
     assert judge(e1, "hlip", _runs([0.2]), peers)[0] == "reproduced"
     assert judge(e1, "hlip", _runs([0.005]), peers)[0] == "differs"
+    assert judge(e1, "hlip", _runs([0.03]), peers)[0] == "differs"  # above the adaptive ones, within TOL
     assert judge(e2, "hlip", _runs([0.4], fell=True), {})[0] == "reproduced"
     verdict, reason = judge(e2, "hlip", _runs([0.06]), {})
     assert verdict == "differs" and "0.060" in reason
@@ -129,3 +130,20 @@ def test_summary_table_folds_variants():
              "mean": 0.09, "verdict": "differs"}]}]}
     line = summary_table(report).splitlines()[-1]
     assert "(1/2 fell)" in line and "+0.090 differs" in line and "--" in line
+
+
+def test_the_readme_tables_are_those_of_the_committed_report():
+    import os
+
+    from harness.paper_report import readme_section
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(repo, "docs", "results", "paper", "report.json")) as fh:
+        report = json.load(fh)
+    with open(os.path.join(repo, "README.md")) as fh:
+        readme = fh.read()
+    assert readme_section(report, "docs/results/paper") in readme, \
+        "README's paper tables differ from docs/results/paper: python -m harness.paper_report " \
+        "docs/results/paper/report.json --readme README.md"
+    for ex in report["experiments"]:
+        assert os.path.isfile(os.path.join(repo, "docs", "results", "paper", ex["figure"])), ex["figure"]
