@@ -189,7 +189,8 @@ def main_all(argv: list[str]) -> dict:
     from harness.paper import paper_runs
     from harness.paper_report import build_report, markdown, overlay_figures, run_folder
 
-    p = parser("experiment", "E1-E7 of the paper and its report: " + __doc__.splitlines()[0], default_duration=0.0,
+    p = parser("experiment", "E1-E7 of the paper for the three stepping controllers on each engine and seed, "
+               "and the paper report (DIR/report.md, DIR/report.json, DIR/figures/)", default_duration=0.0,
                many_backends=True)
     p.add_argument("experiment", choices=["all"], help="all: E1-E7 and the report")
     p.add_argument("--seeds", type=positive_int, default=1,
