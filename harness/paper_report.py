@@ -228,14 +228,15 @@ def markdown(report: dict) -> str:
 
 def summary_table(report: dict) -> str:
     """One line per experiment, engine and controller (variants folded: the worst verdict
-    and the largest mean): the README's table."""
+    and the largest mean; H-LIP's ``as-written`` probes left out): the README's table."""
     lines = ["| exp | engine | hlip | adaptive-state | adaptive-output |", "|---|---|---|---|---|"]
     for ex in report["experiments"]:
         for e in report["engines"]:
             cells = []
             for c in CONTROLLER_ORDER:
                 rows = [r for r in ex["results"] if r["engine"] == e and r["controller"] == c and r["runs"]
-                        and not (ex["id"] == "E7" and r["variant"] != "all gains")]
+                        and not (ex["id"] == "E7" and r["variant"] != "all gains")
+                        and not r["variant"].endswith("as-written")]  # the probes of H-LIP as written
                 if not rows:
                     cells.append("--")
                     continue
@@ -321,7 +322,7 @@ def readme_section(report: dict, source: str) -> str:
              f"{', '.join(map(str, report['seeds']))}, {report['runs_done']} of {report['runs_planned']} runs). "
              "Regenerate: `python examples/experiment.py all [--backend mujoco pybullet] [--seeds N] --out DIR`, "
              "copy `DIR/report.{json,md}` and `DIR/figures/` there, then `python -m harness.paper_report "
-             f"{source} --readme README.md`.", ""]
+             f"{source}/report.json --readme README.md`.", ""]
     e1 = next((e for e in report["experiments"] if e["id"] == "E1"), None)
     if e1 is not None:
         lines += ["**E1**, error per plateau (m/s, measured - commanded: ex / ey; mean over the seeds; sagittal "
