@@ -357,6 +357,19 @@ def spec_from_dict(table: dict[str, Any]) -> tuple[RobotSpec, dict[str, str]]:
     return spec, sources
 
 
+def _read_toml(path: str) -> dict[str, Any]:
+    """The parsed spec file ``path``; :class:`SpecError` names a missing or invalid file."""
+    import tomllib
+
+    if not os.path.isfile(path):
+        raise SpecError(f"spec file not found: {path}")
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as err:
+        raise SpecError(f"{path}: not valid TOML ({err})") from None
+
+
 def load_spec(path: str) -> tuple[RobotSpec, str, str]:
     """Read a spec TOML file.
 
@@ -364,15 +377,7 @@ def load_spec(path: str) -> tuple[RobotSpec, str, str]:
         the validated spec, the robot file it names (``urdf = ...`` or ``mjcf = ...``, relative
         paths taken from the TOML's folder) and its kind ``"urdf"`` or ``"mjcf"``.
     """
-    import tomllib
-
-    if not os.path.isfile(path):
-        raise SpecError(f"spec file not found: {path}")
-    try:
-        with open(path, "rb") as fh:
-            table = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as err:
-        raise SpecError(f"{path}: not valid TOML ({err})") from None
+    table = _read_toml(path)
     if sum(k in table for k in ("urdf", "mjcf")) != 1:
         raise SpecError("urdf: name the robot file with exactly one of urdf = \"...\" or mjcf = \"...\"")
     spec, sources = spec_from_dict(table)
@@ -397,13 +402,5 @@ def gait_spec_from_dict(table: dict[str, Any]) -> GaitSpec:
 
 def load_gait_spec(path: str) -> GaitSpec:
     """The :class:`GaitSpec` of a spec TOML file (its ``[gait]`` table; all fields None without one)."""
-    import tomllib
-
-    if not os.path.isfile(path):
-        raise SpecError(f"spec file not found: {path}")
-    try:
-        with open(path, "rb") as fh:
-            table = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as err:
-        raise SpecError(f"{path}: not valid TOML ({err})") from None
+    table = _read_toml(path)
     return gait_spec_from_dict(table)
