@@ -312,7 +312,7 @@ def complete_records(specs: list[RunSpec], records: list[dict], stopped: list[di
 
 def print_report(groups: list[dict], summary: dict | None = None) -> None:
     print(f"\n{'scenario':8s} {'factor':16s} {'controller':16s} {'runs':>4s} {'falls':>5s} {'errors':>6s} "
-          f"{'fall 95% CI':>13s} {'median':>7s} {'p95':>7s} {'<=0.05':>6s}  worse than H-LIP on")
+          f"{'fall 95% CI':>13s} {'start':>5s} {'median':>7s} {'p95':>7s} {'<=0.05':>6s} {'all ok':>6s}  worse than H-LIP on")
     for g in groups:
         ci = f"{g['fall_rate_ci95'][0]:.2f}-{g['fall_rate_ci95'][1]:.2f}"
         med = "--" if g["plateau_error_median"] is None else f"{g['plateau_error_median']:.3f}"
@@ -320,7 +320,8 @@ def print_report(groups: list[dict], summary: dict | None = None) -> None:
         within = "--" if g["within_target_fraction"] is None else f"{g['within_target_fraction']:.2f}"
         errors = sum(f["status"] == "error" for f in g["failed_runs"])  # (interrupted runs are no errors)
         print(f"{g['scenario']:8s} {g['factor']:16s} {g['controller']:16s} {g['runs']:4d} {g['falls']:5d} "
-              f"{errors:6d} {ci:>13s} {med:>7s} {p95:>7s} {within:>6s}  "
+              f"{errors:6d} {ci:>13s} {g.get('start_falls', 0):5d} {med:>7s} {p95:>7s} {within:>6s} "
+              f"{g.get('within_target_runs', 0):6d}  "
               f"{', '.join(g['fell_where_hlip_did_not']) or '-'}")
         if g.get("fell_plant_seeds"):
             print(f"    fell on plant seeds: {' '.join(map(str, g['fell_plant_seeds']))}")

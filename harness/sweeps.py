@@ -83,6 +83,23 @@ def worst_plateau_error(record: dict) -> float | None:
     return max(errs) if errs else None
 
 
+def start_end_s(record: dict) -> float | None:
+    """End (s) of a run's first plateau window: settle, launch and the first plateau, the
+    "start" of #31's targets (None: the run measured no plateau)."""
+    pls = record.get("plateaus") or []
+    if not pls or not pls[0].get("window_s"):
+        return None
+    return float(pls[0]["window_s"][1])
+
+
+def within_every_plateau(record: dict, target: float = ERROR_TARGET) -> bool:
+    """True when a run did not fall and every measured plateau error component is <= ``target``."""
+    if record.get("fell") or not record.get("plateaus"):
+        return False
+    worst = worst_plateau_error(record)
+    return worst is not None and worst <= target and all(pl.get("error") for pl in record["plateaus"])
+
+
 def report(records: list[dict], worst: int = 5) -> list[dict]:
     """Groups per (controller, scenario, factor) with fall rates and error statistics."""
     keys = sorted({(r["labels"]["controller"], r["labels"]["scenario"], r["labels"]["factor"]) for r in records},
@@ -105,8 +122,14 @@ def report(records: list[dict], worst: int = 5) -> list[dict]:
                     worse.append(r["labels"]["plant"])
         ranked = sorted(valid, key=lambda r: (not r.get("fell"), -(r.get("sim_time_s") or 0) if r.get("fell") else
                                               -(worst_plateau_error(r) or 0.0)))
+        start_fell = [r for r in fell if (end := start_end_s(r)) is not None and (r.get("sim_time_s") or 0.0) <= end]
         groups.append({
             "controller": controller, "scenario": scenario, "factor": factor, "runs": len(valid), "falls": len(fell),
+            # falls within the first plateau window (settle, launch, first plateau): #31's "start"
+            "start_falls": len(start_fell),
+            "start_fell_plant_seeds": sorted({r["labels"].get("plant_seed") for r in start_fell} - {None}),
+            # runs (of all valid ones, falls counting as misses) within the target on every plateau
+            "within_target_runs": sum(within_every_plateau(r) for r in valid),
             "errors": len(rs) - len(valid), "fall_rate": len(fell) / len(valid) if valid else None,
             "fall_rate_ci95": [lo, hi],
             "plateau_error_median": float(np.median(measured)) if measured else None,

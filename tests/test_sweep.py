@@ -108,3 +108,20 @@ def test_report_pairs_adaptive_falls_with_hlip_on_the_same_plant():
     assert groups["adaptive-output"]["within_target_fraction"] == 1.0
     assert groups["hlip"]["plateau_error_median"] == pytest.approx(0.3)
     assert groups["adaptive-state"]["worst"][0]["fell"] and "walk.py" in groups["adaptive-state"]["worst"][0]["replay"]
+
+
+def test_report_counts_start_falls_and_runs_within_target_on_every_plateau():
+    def rec(plant, fell, t, errs):
+        pls = [{"window_s": [8.5, 11.5], "error": errs[0]}, {"window_s": [18.5, 21.5], "error": errs[1]}]
+        return {"labels": {"controller": "hlip", "scenario": "e1", "factor": "all", "plant": plant, "plant_seed": t},
+                "status": "fell" if fell else "completed", "fell": fell, "sim_time_s": t, "qp_failures": 0,
+                "plateaus": pls, "command": "python examples/walk.py"}
+
+    records = [rec("a", True, 9.8, [[0.7, 0.3], None]),            # fell in the start window
+               rec("b", True, 15.0, [[0.01, 0.0], None]),          # fell after it
+               rec("c", False, 41.5, [[0.01, 0.02], [0.049, 0.0]]),  # within on every plateau
+               rec("d", False, 41.5, [[0.01, 0.02], [0.051, 0.0]])]  # one plateau over the target
+    g = sweeps.report(records)[0]
+    assert g["falls"] == 2 and g["start_falls"] == 1 and g["start_fell_plant_seeds"] == [9.8]
+    assert g["within_target_runs"] == 1
+    assert sweeps.start_end_s(records[0]) == 11.5 and sweeps.start_end_s({"plateaus": []}) is None
