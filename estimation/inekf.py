@@ -24,7 +24,7 @@ import numpy as np
 
 from robots.spatial import skew, so3_exp
 
-from . import lie
+from . import kernels, lie
 
 #: world gravity, m/s^2 (z up)
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -72,7 +72,8 @@ class ContactInEKF:
         gravity: (3,) world gravity, m/s^2.
     """
 
-    def __init__(self, n_feet: int, noise: InEKFNoise | None = None, gravity: np.ndarray = GRAVITY) -> None:
+    def __init__(self, n_feet: int, noise: InEKFNoise | None = None, gravity: np.ndarray = GRAVITY,
+                 compiled: bool | None = None) -> None:
         if int(n_feet) < 1:
             raise ValueError(f"n_feet must be >= 1, got {n_feet!r}")
         self.n_feet = k = int(n_feet)
@@ -82,11 +83,49 @@ class ContactInEKF:
         self.n = self.nx + 6         # with the biases
         self.bg_index = self.nx
         self.ba_index = self.nx + 3
+        if compiled and not kernels.AVAILABLE:
+            raise ValueError("compiled=True needs numba (pip install 'stepwise[fast]'), which is not installed")
+        #: :meth:`step` runs the compiled kernel (:mod:`estimation.kernels`) instead of the numpy methods
+        self.compiled = kernels.AVAILABLE if compiled is None else bool(compiled)
+        self._params = kernels.params(self.noise, self.gravity)
+        # the state lives in these buffers (the kernel updates them in place; the attributes
+        # R, v, p, d, bg, ba, P and contact are views of them, assigned by copy)
+        self._R = np.eye(3)
+        self._cols = np.zeros((2 + k, 3))   # [v, p, d_1 .. d_K]
+        self._b = np.zeros(6)                # [b_g, b_a]
+        self._P = np.zeros((self.n, self.n))
+        self._contact = np.zeros(k, dtype=bool)
         self._A = np.zeros((self.n, self.n))
         self._A[3:6, 0:3] = skew(self.gravity)
         self._A[6:9, 3:6] = np.eye(3)
         self._eye = np.eye(self.n)
         self.initialize(np.eye(3), np.zeros(3), np.zeros(3))
+        if self.compiled:
+            self._warm_up()
+
+    # the state's views (assignment copies into the buffers)
+    R = property(lambda self: self._R, lambda self, x: self._R.__setitem__(..., x), doc="(3, 3) world from IMU.")
+    v = property(lambda self: self._cols[0], lambda self, x: self._cols[0].__setitem__(..., x),
+                 doc="(3,) IMU velocity, world, m/s.")
+    p = property(lambda self: self._cols[1], lambda self, x: self._cols[1].__setitem__(..., x),
+                 doc="(3,) IMU position, world, m.")
+    d = property(lambda self: self._cols[2:], lambda self, x: self._cols[2:].__setitem__(..., x),
+                 doc="(K, 3) contact points, world, m (0 for a slot not in contact).")
+    bg = property(lambda self: self._b[0:3], lambda self, x: self._b[0:3].__setitem__(..., x),
+                  doc="(3,) gyro bias, IMU frame, rad/s.")
+    ba = property(lambda self: self._b[3:6], lambda self, x: self._b[3:6].__setitem__(..., x),
+                  doc="(3,) accelerometer bias, IMU frame, m/s^2.")
+    P = property(lambda self: self._P, lambda self, x: self._P.__setitem__(..., x),
+                 doc="(15 + 3K, 15 + 3K) covariance of [xi, zeta].")
+    contact = property(lambda self: self._contact, lambda self, x: self._contact.__setitem__(..., x),
+                       doc="(K,) bool, the slots in contact.")
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernel on a copy of the state."""
+        k = self.n_feet
+        kernels.filter_tick(self._P.copy(), self._R.copy(), self._cols.copy(), self._b.copy(),
+                            np.zeros(k, dtype=bool), np.ones(k, dtype=bool), np.zeros((k, 3)), np.zeros(3),
+                            np.zeros(3), 1e-3, self._params)
 
     # ------------------------------------------------------------------ state
     def initialize(self, rot: np.ndarray, v: np.ndarray, p: np.ndarray, gyro_bias: np.ndarray | None = None,
@@ -96,13 +135,13 @@ class ContactInEKF:
         Args: rot (3, 3) world from IMU; v, p (3,) world; biases (3,) IMU frame (default 0).
         """
         nz = self.noise
-        self.R = np.array(rot, dtype=float)
-        self.v = np.array(v, dtype=float)
-        self.p = np.array(p, dtype=float)
-        self.d = np.zeros((self.n_feet, 3))
-        self.contact = np.zeros(self.n_feet, dtype=bool)
-        self.bg = np.zeros(3) if gyro_bias is None else np.array(gyro_bias, dtype=float)
-        self.ba = np.zeros(3) if accel_bias is None else np.array(accel_bias, dtype=float)
+        self.R = rot
+        self.v = v
+        self.p = p
+        self.d = 0.0
+        self.contact = False
+        self.bg = 0.0 if gyro_bias is None else gyro_bias
+        self.ba = 0.0 if accel_bias is None else accel_bias
         diag = np.zeros(self.n)
         diag[0:3] = nz.init_orientation ** 2
         diag[3:6] = nz.init_velocity ** 2
@@ -112,10 +151,33 @@ class ContactInEKF:
         self.P = np.diag(diag)
         self._contact_changed()
 
+    def step(self, gyro: np.ndarray, accel: np.ndarray, dt: float, contact: np.ndarray,
+             feet_body: np.ndarray) -> None:
+        """One tick: :meth:`propagate` over dt (none for dt <= 0), :meth:`set_contacts`,
+        :meth:`correct`; compiled into one call when :attr:`compiled` (the same maths).
+
+        Args: gyro, accel (3,) IMU frame; dt s; contact (K,) bool; feet_body (K, 3) IMU frame.
+        """
+        if self.compiled:
+            c = np.ascontiguousarray  # (one layout: one compiled specialization)
+            contact = c(contact, dtype=bool)
+            if contact.shape != (self.n_feet,):
+                raise ValueError(f"contact must have shape ({self.n_feet},), got {contact.shape}")
+            kernels.filter_tick(self._P, self._R, self._cols, self._b, self._contact, contact,
+                                c(feet_body, dtype=float), c(gyro, dtype=float), c(accel, dtype=float), float(dt),
+                                self._params)
+            if self._contact.tobytes() != self._contact_key:  # (the numpy methods' matrices)
+                self._contact_changed()
+            return
+        if dt > 0:
+            self.propagate(gyro, accel, dt)
+        self.set_contacts(contact, feet_body)
+        self.correct(feet_body)
+
     @property
     def cols(self) -> np.ndarray:
-        """(2 + K, 3) the vector columns ``[v, p, d_1 .. d_K]`` of X."""
-        return np.vstack([self.v, self.p, self.d])
+        """(2 + K, 3) the vector columns ``[v, p, d_1 .. d_K]`` of X (a copy)."""
+        return self._cols.copy()
 
     def active_indices(self) -> np.ndarray:
         """Indices into ``P`` of the tracked error (inactive foot slots left out)."""
@@ -224,11 +286,12 @@ class ContactInEKF:
                 P[s:s + 3, :] = P[6:9, :]
                 P[:, s:s + 3] = P[:, 6:9]
                 P[s:s + 3, s:s + 3] = P[6:9, 6:9] + self.noise.kinematics ** 2 * np.eye(3)
-        self.contact = contact.copy()
+        self.contact = contact
         self._contact_changed()
 
     def _contact_changed(self) -> None:
         """Matrices that depend only on which feet are in contact: Q_c's constant part, H, N."""
+        self._contact_key = self._contact.tobytes()
         self._q_const = np.diag(self._process_diagonal())
         feet = np.flatnonzero(self.contact)
         self._feet_in_contact = feet

@@ -132,6 +132,14 @@ class ContactKF:
     def bg(self) -> np.ndarray:
         return self.attitude.bias
 
+    def step(self, gyro: np.ndarray, accel: np.ndarray, dt: float, contact: np.ndarray,
+             feet_body: np.ndarray) -> None:
+        """One tick: :meth:`propagate` over dt (none for dt <= 0), :meth:`set_contacts`, :meth:`correct`."""
+        if dt > 0:
+            self.propagate(gyro, accel, dt)
+        self.set_contacts(contact, feet_body)
+        self.correct(feet_body)
+
     def propagate(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
         """Attitude update, then the linear prediction (see the class docstring)."""
         rot = self.attitude.R

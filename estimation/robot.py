@@ -21,6 +21,7 @@ import pinocchio as pin
 from robots.sensors import SensorSpec, sensor_spec
 from robots.spatial import matrix_to_quat_wxyz, quat_to_matrix
 
+from . import kernels
 from .inekf import ContactInEKF, InEKFNoise
 from .kf import ContactKF, KFNoise
 
@@ -48,37 +49,65 @@ class RobotEstimator:
     """
 
     def __init__(self, robot, method: str = "inekf", dt: float = 0.001, spec: SensorSpec | None = None,
-                 noise=None) -> None:
+                 noise=None, compiled: bool | None = None) -> None:
         if method not in METHODS:
             raise ValueError(f"estimator method must be one of {', '.join(METHODS)}, got {method!r}")
         self.robot = robot
         self.method = method
         self.dt = float(dt)
         self.spec = spec or sensor_spec(robot)
-        self.r = np.asarray(self.spec.imu_position, dtype=float)
+        self.r = np.array(self.spec.imu_position, dtype=float)
         self.feet = tuple(robot.feet)
         k = len(self.feet)
         if method == "inekf":
-            self.filter = ContactInEKF(k, noise or noise_for(self.spec))
+            self.filter = ContactInEKF(k, noise or noise_for(self.spec), compiled=compiled)
         else:
             self.filter = ContactKF(k, noise or KFNoise())
-        self._model = robot.model
-        self._data = robot.model.createData()
-        self._frames = [robot.model.getFrameId(f"{f}-sole") for f in self.feet]
-        self._q = pin.neutral(robot.model)
+        self._compiled = bool(getattr(self.filter, "compiled", False))
+        self._legs_model(robot.model)
         self.nq, self.nv = int(robot.model.nq), int(robot.model.nv)
         self.feet_body = np.zeros((k, 3))
         self.t = None
+        self._gyro = np.zeros(3)
+        if self._compiled:  # compile (or load from the cache) the output kernel now, not at the first tick
+            kernels.base_state(self.filter._R, self.filter._cols, self.filter._b, self.r, self._gyro,
+                               np.zeros(self.nq - 7), np.zeros(self.nv - 6), np.empty(self.nq), np.empty(self.nv))
+
+    def _legs_model(self, model) -> None:
+        """The leg kinematics on a reduced copy of the model: only the joints that carry a foot's
+        sole frame, the floating base and every other joint locked at neutral (they do not move
+        the soles in the base frame), so a tick's forward kinematics visits the legs only."""
+        frames = [model.getFrameId(f"{f}-sole") for f in self.feet]
+        keep = set()
+        for fid in frames:
+            keep |= set(int(j) for j in model.supports[model.frames[fid].parentJoint])
+        keep.discard(0)
+        keep.discard(1)  # the root joint (the floating base, at identity)
+        lock = [j for j in range(1, model.njoints) if j not in keep]
+        self._legs = pin.buildReducedModel(model, lock, pin.neutral(model))
+        self._legs_data = self._legs.createData()
+        self._legs_frames = [self._legs.getFrameId(f"{f}-sole") for f in self.feet]
+        # reduced q from the encoders' joint_q (nq - 7,): the kept joints' coordinates
+        take = []
+        for j in sorted(keep):
+            iq, nqj = int(model.idx_qs[j]), int(model.nqs[j])
+            take += range(iq - 7, iq - 7 + nqj)
+        self._legs_take = np.array(take, dtype=np.intp)
+        self._legs_q = pin.neutral(self._legs)
+        if self._legs_q.size != len(take):
+            raise RuntimeError(f"reduced leg model has nq {self._legs_q.size}, expected {len(take)}")
 
     def leg_kinematics(self, joint_q: np.ndarray) -> np.ndarray:
         """(K, 3) each foot's sole point in the IMU frame at the joint angles (nq - 7,)."""
-        q = self._q
-        q[7:] = joint_q
-        pin.forwardKinematics(self._model, self._data, q)
-        for j, fid in enumerate(self._frames):
-            self.feet_body[j] = pin.updateFramePlacement(self._model, self._data, fid).translation
-        self.feet_body -= self.r
-        return self.feet_body
+        q = self._legs_q
+        np.asarray(joint_q).take(self._legs_take, out=q)
+        model, data = self._legs, self._legs_data
+        pin.forwardKinematics(model, data, q)
+        out = self.feet_body
+        for j, fid in enumerate(self._legs_frames):
+            out[j] = pin.updateFramePlacement(model, data, fid).translation
+        out -= self.r
+        return out
 
     def reset(self, q: np.ndarray, v: np.ndarray, reading=None) -> None:
         """Start at the base state (q (nq,), v (nv,)); with ``reading``, also take its contacts."""
@@ -89,30 +118,32 @@ class RobotEstimator:
         self.filter.initialize(rot, v_imu, p_imu)
         self.t = None
         if reading is not None:
-            self._contacts_and_correct(reading)
+            feet = self.leg_kinematics(reading.joint_q)
+            self.filter.step(reading.gyro, reading.accel, 0.0, reading.contact, feet)
             self.t = reading.t
             self._gyro = np.asarray(reading.gyro, dtype=float)
-
-    def _contacts_and_correct(self, reading) -> None:
-        feet = self.leg_kinematics(reading.joint_q)
-        self.filter.set_contacts(np.asarray(reading.contact, dtype=bool), feet)
-        self.filter.correct(feet)
 
     def update(self, reading) -> tuple[np.ndarray, np.ndarray]:
         """One tick: ``reading`` has ``t``, ``gyro``, ``accel`` (3,), ``joint_q`` (nq - 7,),
         ``joint_v`` (nv - 6,) and ``contact`` (K,) (a :class:`backends.sensors.SensorReading`).
-        Returns the estimated ``(q (nq,), v (nv,))``."""
-        gyro = np.asarray(reading.gyro, dtype=float)
-        if self.t is not None and reading.t > self.t:
-            self.filter.propagate(gyro, np.asarray(reading.accel, dtype=float), reading.t - self.t)
+        Returns the estimated ``(q (nq,), v (nv,))`` (new arrays)."""
+        gyro = np.ascontiguousarray(reading.gyro, dtype=float)
+        dt = reading.t - self.t if self.t is not None and reading.t > self.t else 0.0
         self.t = reading.t
-        self._contacts_and_correct(reading)
+        feet = self.leg_kinematics(reading.joint_q)
+        self.filter.step(gyro, reading.accel, dt, reading.contact, feet)
         self._gyro = gyro
         return self.state(reading)
 
     def state(self, reading) -> tuple[np.ndarray, np.ndarray]:
-        """The estimate as Pinocchio ``(q, v)`` with the reading's joints."""
+        """The estimate as Pinocchio ``(q, v)`` with the reading's joints (new arrays)."""
         f = self.filter
+        if self._compiled:
+            q, v = np.empty(self.nq), np.empty(self.nv)
+            c = np.ascontiguousarray
+            kernels.base_state(f._R, f._cols, f._b, self.r, self._gyro, c(reading.joint_q, dtype=float),
+                               c(reading.joint_v, dtype=float), q, v)
+            return q, v
         rot = f.R
         w = self._gyro - f.bg
         q = np.empty(self.nq)

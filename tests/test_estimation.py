@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import chi2
 
 from estimation import ContactInEKF, ContactKF, InEKFNoise, KFNoise
-from estimation import lie
+from estimation import kernels, lie
 from estimation.synthetic import synthesize
 from robots.spatial import so3_exp, so3_left_jacobian, so3_left_jacobian_inv, so3_log
 
@@ -127,8 +127,11 @@ def test_touchdown_error_copies_the_position_error():
         assert np.allclose(eta_d / 1e-6, xi[6:9] / 1e-6, atol=1e-5), i
 
 
-def _run_inekf(run, noise, rng, perturb=True):
-    f = ContactInEKF(run.contact.shape[1], noise)
+COMPILED = [False, pytest.param(True, marks=pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed"))]
+
+
+def _run_inekf(run, noise, rng, perturb=True, compiled=False):
+    f = ContactInEKF(run.contact.shape[1], noise, compiled=compiled)
     f.initialize(run.R[0], run.v[0], run.p[0], run.bg[0], run.ba[0])
     if perturb:  # the initial error drawn from P0
         xi0 = rng.normal(size=f.n) * np.sqrt(np.diag(f.P))
@@ -139,10 +142,11 @@ def _run_inekf(run, noise, rng, perturb=True):
     return f
 
 
-def test_inekf_is_consistent_nees_within_chi_square_bounds():
+@pytest.mark.parametrize("compiled", COMPILED)
+def test_inekf_is_consistent_nees_within_chi_square_bounds(compiled):
     """Monte Carlo NEES: 16 runs of 2 s; at every checked tick the summed NEES of the runs lies
     within the two-sided 99.9 % chi-square bounds of its degrees of freedom, and its mean per
-    degree of freedom over all checks within [0.8, 1.25]."""
+    degree of freedom over all checks within [0.8, 1.25] (numpy methods and compiled tick)."""
     noise = InEKFNoise()
     runs, duration, dt = 16, 2.0, 1e-3
     checks = (250, 600, 1000, 1400, 1999)
@@ -150,15 +154,16 @@ def test_inekf_is_consistent_nees_within_chi_square_bounds():
     for r in range(runs):
         rng = np.random.default_rng(100 + r)
         run = synthesize(duration, dt, noise, rng, n_feet=2)
-        f = _run_inekf(run, noise, rng)
+        f = _run_inekf(run, noise, rng, compiled=compiled)
         for k in range(len(run.gyro)):
-            f.set_contacts(run.contact[k], run.feet_body[k])
-            f.correct(run.feet_body[k])
+            if k:  # propagate over the last tick, contacts, correction
+                f.step(run.gyro[k - 1], run.accel[k - 1], dt, run.contact[k], run.feet_body[k])
+            else:
+                f.step(np.zeros(3), np.zeros(3), 0.0, run.contact[k], run.feet_body[k])
             if k in total:
                 e = f.error(run.R[k], run.v[k], run.p[k], run.d[k], run.bg[k], run.ba[k])
                 total[k][0] += f.nees(e)
                 total[k][1] += len(f.active_indices())
-            f.propagate(run.gyro[k], run.accel[k], dt)
     ratios = []
     for k, (s, dof) in total.items():
         lo, hi = chi2.ppf(0.0005, dof), chi2.ppf(0.9995, dof)
@@ -216,6 +221,36 @@ def test_both_filters_converge_from_a_velocity_and_tilt_error(n_feet):
     assert np.all(np.abs(inekf.ba - run.ba[last]) < 3 * sd[inekf.ba_index:inekf.ba_index + 3])
 
 
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
+@pytest.mark.parametrize("n_feet", [2, 4])
+def test_compiled_tick_matches_the_numpy_methods(n_feet):
+    """The compiled tick (estimation.kernels) against propagate / set_contacts / correct over 3 s of
+    synthesized walking (touchdowns and lift-offs, biases, noise): the same state and covariance
+    to rounding (1e-10 relative to the largest entry)."""
+    noise = InEKFNoise()
+    run = synthesize(3.0, 1e-3, noise, np.random.default_rng(21), n_feet=n_feet)
+    fast, ref = (ContactInEKF(n_feet, noise, compiled=c) for c in (True, False))
+    for f in (fast, ref):
+        f.initialize(run.R[0] @ so3_exp(np.array([0.02, -0.01, 0.03])), run.v[0] + 0.1, run.p[0], run.bg[0] * 0.5,
+                     run.ba[0] * 0.5)
+    worst = 0.0
+    for k in range(len(run.gyro)):
+        for f in (fast, ref):
+            f.step(run.gyro[k - 1], run.accel[k - 1], 1e-3 if k else 0.0, run.contact[k], run.feet_body[k])
+        assert np.array_equal(fast.contact, ref.contact)
+        for a, b in ((fast.P, ref.P), (fast.R, ref.R), (fast.cols, ref.cols), (fast.bg, ref.bg), (fast.ba, ref.ba)):
+            worst = max(worst, float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)))
+    assert worst < 1e-10, worst
+    assert np.abs(ref.P - ref.P.T).max() == 0.0 and np.abs(fast.P - fast.P.T).max() == 0.0
+
+
+def test_compiled_needs_numba(monkeypatch):
+    monkeypatch.setattr(kernels, "AVAILABLE", False)
+    with pytest.raises(ValueError, match="numba"):
+        ContactInEKF(2, compiled=True)
+    assert ContactInEKF(2).compiled is False
+
+
 def test_bad_inputs_are_refused():
     with pytest.raises(ValueError, match="n_feet"):
         ContactInEKF(0)
@@ -223,3 +258,6 @@ def test_bad_inputs_are_refused():
         InEKFNoise(kinematics=-1.0)
     with pytest.raises(ValueError, match="contact must have shape"):
         ContactInEKF(2).set_contacts(np.array([True]), np.zeros((2, 3)))
+    for compiled in (False, True) if kernels.AVAILABLE else (False,):
+        with pytest.raises(ValueError, match="contact must have shape"):
+            ContactInEKF(2, compiled=compiled).step(np.zeros(3), np.zeros(3), 1e-3, np.array([True]), np.zeros((2, 3)))

@@ -105,3 +105,48 @@ def test_estimation_summary_figures():
     assert s["yaw_drift_deg_per_min"] == pytest.approx(6.0, rel=1e-6)
     assert s["position_drift_per_m"] == pytest.approx(0.05, rel=1e-6)
     assert estimation_summary({"t": t}) is None
+
+
+def test_leg_kinematics_on_the_reduced_model_match_the_full_model(cassie):
+    """The legs-only model (other joints and the base locked) gives the full model's sole frames."""
+    import pinocchio as pin
+
+    est = RobotEstimator(cassie, "inekf")
+    model, data = cassie.model, cassie.model.createData()
+    rng = np.random.default_rng(4)
+    for i in range(20):
+        q = cassie.q_stand.copy()
+        q[:7] = pin.neutral(model)[:7]
+        q[7:] += rng.normal(0.0, 0.3, q.size - 7) * (i > 0)
+        pin.forwardKinematics(model, data, q)
+        full = np.array([pin.updateFramePlacement(model, data, model.getFrameId(f"{f}-sole")).translation
+                         for f in est.feet]) - est.r
+        assert np.allclose(est.leg_kinematics(q[7:]), full, atol=1e-12, rtol=0.0)
+
+
+@pytest.mark.skipif(not __import__("estimation").kernels.AVAILABLE, reason="numba not installed")
+def test_robot_estimator_compiled_matches_numpy(cassie):
+    """RobotEstimator's output with the compiled tick against the numpy methods over 2 s of readings
+    (noisy IMU and encoders, a foot lifting every 0.4 s): the same (q, v) within 1e-9."""
+    from backends.sensors import SensorReading
+
+    rng = np.random.default_rng(9)
+    k, nq, nv = len(cassie.feet), cassie.model.nq, cassie.model.nv
+    fast, ref = (RobotEstimator(cassie, "inekf", compiled=c) for c in (True, False))
+    q0 = cassie.q_stand
+    readings = []
+    for i in range(2000):
+        t = i * 1e-3
+        contact = np.ones(k, dtype=bool)
+        if (t // 0.4) % 2:
+            contact[i // 400 % k] = False
+        readings.append(SensorReading(t, q0[7:] + rng.normal(0, 1e-3, nq - 7), rng.normal(0, 0.01, nv - 6),
+                                      rng.normal(0, 0.05, 3), np.array([0.1, 0.0, 9.81]) + rng.normal(0, 0.3, 3),
+                                      np.zeros(k), contact, tuple(cassie.feet)))
+    for est in (fast, ref):
+        est.reset(q0, np.zeros(nv), readings[0])
+    worst = 0.0
+    for r in readings[1:]:
+        (qa, va), (qb, vb) = fast.update(r), ref.update(r)
+        worst = max(worst, float(np.abs(qa - qb).max()), float(np.abs(va - vb).max()))
+    assert worst < 1e-9, worst
