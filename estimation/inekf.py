@@ -68,8 +68,10 @@ class ContactInEKF:
 
     Args:
         n_feet: K, the number of contact slots.
-        noise: :class:`InEKFNoise`.
+        noise: :class:`InEKFNoise` (fixed at construction).
         gravity: (3,) world gravity, m/s^2.
+        compiled: :meth:`step` in one compiled call (:mod:`estimation.kernels`, needs numba) or with
+            the numpy methods; None: compiled when numba is installed. The other methods are numpy.
     """
 
     def __init__(self, n_feet: int, noise: InEKFNoise | None = None, gravity: np.ndarray = GRAVITY,

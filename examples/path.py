@@ -9,7 +9,10 @@ base pose (harness.commands.PathCommand, planners.PurePursuit) -> plan (gait clo
 turning heading) -> QP -> torques -> step the simulator. The path is laid out from the
 robot's start pose (its first point at the base, its first segment along the base heading).
 summary.json reports the cross-track error of the COM track (RMS and max, m), the time to
-finish and ``finished``.
+finish and ``finished``. With ``--estimator kf|inekf`` the follower and the controller see the
+filter's estimate (harness.estimation_loop): ``cross_track_*`` is then that of the estimated COM
+track (what the robot believes), ``cross_track_true_*`` that of the plant's own COM (the engine),
+and ``estimation`` the estimator's errors.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from harness.cli import (CONTROLLERS, add_plant_arguments, parser, plant_draw, p
 
 import numpy as np  # noqa: E402  (after harness.cli: a Ctrl-C while numpy imports is one line)
 
-from harness.recorder import TimeSeries  # noqa: E402
+from harness.recorder import TimeSeries, record_tick  # noqa: E402
 from harness.results import (RunGuard, WallClock, close_all, exit_status, finish, finish_early, release_folder,
                              route_engine_warnings, run_dir)
 
@@ -45,6 +48,15 @@ def path_summary(command, series: dict) -> dict:
         out["cross_track_rms_m"] = float(np.sqrt(np.mean(err**2)))
         out["cross_track_max_m"] = float(err.max())
     return out
+
+
+def true_track_summary(command, series: dict) -> dict:
+    """``cross_track_true_rms_m`` / ``_max_m``: :func:`path_summary`'s figures of the plant's own COM
+    (``plant_com``, from the engine) instead of the controller's (at the estimated state)."""
+    if "plant_com" not in series:
+        return {"cross_track_true_rms_m": None, "cross_track_true_max_m": None}
+    s = path_summary(command, {**series, "com": series["plant_com"]})
+    return {"cross_track_true_rms_m": s["cross_track_rms_m"], "cross_track_true_max_m": s["cross_track_max_m"]}
 
 
 def plot(series: dict[str, np.ndarray], path: str, command=None) -> None:
@@ -90,6 +102,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--speed", type=positive_float, default=0.4, help="forward speed on straights, m/s")
     p.add_argument("--yaw-rate", type=positive_float, default=0.6, help="yaw-rate limit, rad/s")
     p.add_argument("--lookahead", type=positive_float, default=0.35, help="pure-pursuit lookahead, m")
+    p.add_argument("--estimator", default="true", choices=("true", "kf", "inekf"),
+                   help="what the controller sees: the engine's state (true) or a filter on the sensors (default %(default)s)")
     add_plant_arguments(p)
     args = p.parse_args(argv)
     if args.speed > 1.5 or args.yaw_rate > 2.0:
@@ -121,7 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
     command = PathCommand(waypoints, closed, follower, t0, time_limit)
     out = run_dir(args)
     head = {"robot": args.robot, "backend": args.backend, "controller": args.controller, "path": args.path,
-            "argv": argv or sys.argv[1:]}
+            "estimator": args.estimator, "argv": argv or sys.argv[1:]}
     try:
         return follow(args, out, head, cfg, command, draw, user_plant, gait(args.robot).fall_height)
     finally:
@@ -132,7 +146,7 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
     """Load the models, follow the path, write the results (whatever stops the walk)."""
     import backends
     import robots
-    from harness import seeds
+    from harness import estimation_loop, seeds
     from harness.episode import Episode
     from harness.falls import walking_falls
     from harness.metrics import heading_summary, mean_step_duration
@@ -154,6 +168,7 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
         walker = WalkingController(nominal, cfg)
         # springs loaded as at rest; --seed N > 0: a launch velocity and sensor noise drawn from N
         seeds.reset(sim, walker.equilibrium_configuration(plant.q_stand), run_seed)
+        sim = estimation_loop.wrap(sim, nominal, args.estimator, args.seed)  # (true: sim itself)
         if args.viz:
             import viz
 
@@ -164,7 +179,10 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
         duration = args.duration or float(command.ends[-1])
         solves_before = walker.wbc.qp.solves  # (the QP diagnostics' tick times count from here)
         # ---- the closed loop: observe -> follower's command -> plan step -> QP -> torques -> step, every 1 ms
-        episode = Episode(nominal, sim, walker, command, None, series, fall=walking_falls(fall_height), viewer=viewer)
+        record = (None if args.estimator == "true"
+                  else estimation_loop.estimation_record(record_tick, sim))
+        episode = Episode(nominal, sim, walker, command, None, series, fall=walking_falls(fall_height), viewer=viewer,
+                          record=record)
         ticks = int(round(duration / sim.control_dt))
         episode.run(duration, guard, progress=f"path {args.controller}/{args.backend}",
                     note=f"running {args.controller} on {args.robot}/{args.backend}: {ticks} ticks ({duration:g} s) "
@@ -195,6 +213,9 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
         "steps": report["steps"], "estimator_updates": report["estimator_updates"],
         "estimator_refusals": report["estimator_refusals"],
         **path_summary(command, series.arrays()),
+        **({} if args.estimator == "true" else true_track_summary(command, series.arrays())),
+        **({} if args.estimator == "true" else {"estimation": estimation_loop.estimation_summary(series.arrays()),
+                                                "estimator_update_time": estimation_loop.update_timing(sim)}),
         **heading_summary(steps, episode.last.telemetry.base_heading_cmd if episode.last else 0.0),
         "quality": quality_from_series(series.arrays(), z0=cfg.z0, t_ssp=cfg.t_ssp, qp_failures=report["qp_failures"],
                                        torque_limit=nominal.torque_limit),
