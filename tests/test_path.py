@@ -45,3 +45,16 @@ def test_short_path_with_a_corner(tmp_path):
     assert not summary["fell"] and summary["finished"]
     assert summary["cross_track_max_m"] < 0.15
     assert summary["final_heading_rad"] == pytest.approx(np.pi / 2, abs=0.35)
+
+
+@pytest.mark.slow
+def test_short_path_with_the_estimator(tmp_path):
+    """The same corner with --estimator inekf: the follower sees the filter's pose; the summary has
+    the plant's own cross-track error beside the estimate's and the estimation figures."""
+    wp = tmp_path / "corner.csv"
+    wp.write_text("0,0\n1,0\n1,0.5\n")
+    summary = run_example("path", tmp_path / "run", "--path", str(wp), "--estimator", "inekf")
+    assert summary["estimator"] == "inekf" and not summary["fell"] and summary["finished"]
+    assert summary["cross_track_true_max_m"] < 0.2
+    assert summary["estimation"]["velocity_rms_m_per_s"] < 0.05
+    assert summary["estimator_update_time"]["median_us"] > 0
