@@ -105,7 +105,10 @@ class SimConfig:
 
     def floor_height(self, x: float, y: float) -> float:
         """Height (m) of the floor plane (through the origin) at the world point ``(x, y)``."""
-        n = self.floor_normal
+        n = self.__dict__.get("_normal")
+        if n is None:  # (a fall check asks every tick: the normal once, as floats)
+            n = self.floor_normal.tolist()
+            object.__setattr__(self, "_normal", n)
         return float(-(n[0] * x + n[1] * y) / n[2])
 
 
@@ -192,6 +195,7 @@ class Backend(ABC):
         self._n_sim_steps = 0
         self._force_profile: ForceProfile | None = None
         self._velocity_bias = np.zeros(3)
+        self._velocity_bias_on = False  # any(_velocity_bias), kept by set_velocity_bias
         self._applied_torque = np.zeros(self.nu)
         self._applied_force = np.zeros(3)
         self._saturated = np.zeros(self.nu, dtype=bool)
@@ -387,7 +391,7 @@ class Backend(ABC):
         stream seeded by the plant seed (the same at every reset).
         """
         s = self.state()
-        if np.any(self._velocity_bias):
+        if self._velocity_bias_on:
             rot = quat_to_matrix(s.q[3:7])
             s.v[:3] += rot.T @ self._velocity_bias
         if self._imu_rot is not None:
@@ -436,6 +440,13 @@ class Backend(ABC):
             c.active = c.normal_force > 0.0
         return out
 
+    def foot_normal_forces(self, feet: dict) -> dict[str, float]:
+        """Foot -> the sum of the normal forces (N) on its contact points, for ``feet`` (foot ->
+        contact point names): ``sum(contacts()[c].normal_force for c in points)`` per foot, the
+        figures of the last physics substep."""
+        contacts = self.contacts()
+        return {f: sum(contacts[c].normal_force for c in names) for f, names in feet.items()}
+
     def floor_contacts(self) -> list[FloorContact]:
         """Every robot-floor contact of the last physics substep (feet and body shells)."""
         self._check_open()
@@ -469,6 +480,7 @@ class Backend(ABC):
     def set_velocity_bias(self, bias) -> None:
         """Bias (3,) m/s, world frame, added to the base linear velocity of :meth:`measured_state` (None: 0)."""
         self._velocity_bias = np.zeros(3) if bias is None else as_vector3(bias, "velocity bias")
+        self._velocity_bias_on = bool(np.any(self._velocity_bias))
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:

@@ -144,15 +144,16 @@ class MujocoBackend(Backend):
         if self._free_q is None:
             q[:7] = self._base_pose
             v[:6] = 0.0
-        else:
+        qpos, qvel = d.qpos, d.qvel  # (each MjData access makes a new array view)
+        if self._free_q is not None:
             a, b = self._free_q, self._free_v
-            q[:3] = d.qpos[a:a + 3]
-            w, x, y, z = d.qpos[a + 3:a + 7]
+            q[:3] = qpos[a:a + 3]
+            w, x, y, z = qpos[a + 3:a + 7].tolist()
             q[3:7] = (x, y, z, w)
-            v[:3] = quat_to_matrix(q[3:7]).T @ d.qvel[b:b + 3]
-            v[3:6] = d.qvel[b + 3:b + 6]
-        q[self._pin_q] = d.qpos[self._mj_q]
-        v[self._pin_v] = d.qvel[self._mj_v]
+            v[:3] = quat_to_matrix(q[3:7]).T @ qvel[b:b + 3]
+            v[3:6] = qvel[b + 3:b + 6]
+        q[self._pin_q] = qpos[self._mj_q]
+        v[self._pin_v] = qvel[self._mj_v]
         return q, v
 
     def _engine_floor_contacts(self) -> list[FloorContact]:
@@ -184,6 +185,37 @@ class MujocoBackend(Backend):
         body, point = self._geom_body, self._contact_geom
         return [FloorContact(body[g], point.get(g), positions[r], normals[r], normal_forces[r], forces[r])
                 for r, g in enumerate(geoms)]
+
+    def foot_normal_forces(self, feet: dict) -> dict[str, float]:
+        """See :meth:`Backend.foot_normal_forces`: the same sums (in the same order, so the same
+        figures), from the normal force of each floor contact alone (no contact frames, no
+        :class:`FloorContact` records)."""
+        if type(self)._engine_floor_contacts is not MujocoBackend._engine_floor_contacts:
+            return super().foot_normal_forces(feet)  # a subclass reads its contacts its own way
+        self._check_open()
+        point_force = dict.fromkeys(self.contact_names, 0.0)
+        m, d = self.model, self.data
+        if d.ncon:
+            con = d.contact
+            g1, g2 = con.geom1, con.geom2
+            floor = self._floor_id
+            hits = np.flatnonzero((g1 == floor) | (g2 == floor)).tolist()
+            if hits:
+                k = len(hits)
+                rows = self._f6_rows
+                if len(rows) < k:
+                    rows = self._f6_rows = np.zeros((max(k, 16), 6))
+                f6 = rows[:k]
+                for r, i in enumerate(hits):
+                    mujoco.mj_contactForce(m, d, i, f6[r])
+                idx = np.array(hits)
+                geoms = np.where(g1[idx] == floor, g2[idx], g1[idx]).tolist()
+                point = self._contact_geom
+                for g, fn in zip(geoms, f6[:, 0].tolist()):
+                    name = point.get(g)
+                    if name is not None:
+                        point_force[name] += fn
+        return {f: sum(point_force[c] for c in names) for f, names in feet.items()}
 
     def _engine_close(self) -> None:
         self.model = None

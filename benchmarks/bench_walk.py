@@ -19,7 +19,7 @@ and ``record`` (the true state after the step, the plant COM and one row of ever
 
 The last line (MuJoCo), all from one run::
 
-    tick/solve R1 loop/physics R2 p99/median R3 rtf R4
+    tick/solve R1 loop/physics R2 p99/median R3 rtf R4 loop/floor R5
 
 * R1: median controller tick over the median bare, warm-started ProxQP solve (``update``
   + ``solve``, the controller's settings) of the same QPs (each solved right after its tick
@@ -28,7 +28,9 @@ The last line (MuJoCo), all from one run::
   ``mj_step`` calls of the same model from the same physics states (each replayed right
   after its tick on a scratch MjData);
 * R3: p99 over median of the whole tick;
-* R4: simulated time per CPU second of the closed loop (sum of whole-tick CPU times).
+* R4: simulated time per CPU second of the closed loop (sum of whole-tick CPU times);
+* R5: median whole tick over the floor, the median bare solve (R1's) plus the median bare
+  physics (R2's): what the loop costs beyond the two calls it cannot do without.
 
 For PyBullet (no cheap state replay) the line gives the share of ``sim`` in the tick.
 
@@ -96,19 +98,23 @@ class TimedBackend:
         self.armed = False
         self.before: tuple | None = None
         self.last = 0.0
+        self.own = 0.0  # CPU time of the copies for the replay in the last step, s (subtracted from read)
 
     def __getattr__(self, name: str):
         return getattr(self.backend, name)
 
     def step(self, tau) -> None:
         keep = self.armed and self.backend.name == "mujoco"
+        c_in = clock()
         if keep:  # outside the timed part
             d = self.backend.data
             before = (d.qpos.copy(), d.qvel.copy(), d.qacc_warmstart.copy(), d.act.copy(), d.time)
         c0 = clock()
         self.backend.step(tau)
-        self.last = clock() - c0
+        c1 = clock()
+        self.last = c1 - c0
         self.before = before + (self.backend.data.ctrl.copy(),) if keep else None
+        self.own = (c0 - c_in) + (clock() - c1)  # the benchmark's own copies: not the loop's
 
 
 class BareSolver:
@@ -203,7 +209,7 @@ def run(backend: str, seconds: float) -> dict:
         touchdown[i] = bool(tick.telemetry.steps)
         tm = tick.output.timings
         t_ctrl[i] = ctrl.last
-        times["read"][i] = (c1 - c0) - ctrl.last - eng.last
+        times["read"][i] = (c1 - c0) - ctrl.last - eng.last - eng.own
         for k in QP_PARTS:
             times[k][i] = tm.get(k, 0.0)
         times["assemble"][i] -= tm.get("frames", 0.0)
@@ -262,7 +268,9 @@ def main() -> None:
             r2 = np.median(r["tick"]) / np.median(phys)
             print(f"mujoco: bare physics ({r['substeps']} mj_step) median {np.median(phys):.1f} us, "
                   f"sim share of the tick {np.median(r['sim']) / np.median(r['tick']) * 100:.0f}%")
-            last = f"tick/solve {r1:.2f} loop/physics {r2:.2f} p99/median {r3:.2f} rtf {r4:.2f}"
+            r5 = np.median(r["tick"]) / (np.median(solve) + np.median(phys))
+            print(f"mujoco: floor (bare solve + bare physics) {np.median(solve) + np.median(phys):.1f} us")
+            last = f"tick/solve {r1:.2f} loop/physics {r2:.2f} p99/median {r3:.2f} rtf {r4:.2f} loop/floor {r5:.2f}"
         else:
             share = np.median(r["sim"]) / np.median(r["tick"])
             print(f"{b}: tick/solve {r1:.2f} loop/sim {1 / share:.2f} (sim share {share * 100:.0f}%) "

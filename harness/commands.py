@@ -191,6 +191,9 @@ class VelocityProfile:
         self.t0, self.rate, self.yaw_rate = t0, rate, yaw_rate
         self.ends = t0 + np.cumsum([p[3] for p in self.plateaus])
         self.cmd = np.zeros(3)
+        self._limits: tuple | None = None  # (dt, limit (3,), -limit (3,)) of the last dt
+        self._k = -1                        # the plateau of the last tick (its end: self._until)
+        self._from = self._until = -np.inf
 
     def target(self, t: float) -> np.ndarray:
         if t < self.t0:
@@ -198,11 +201,29 @@ class VelocityProfile:
         k = min(int(np.searchsorted(self.ends, t, side="right")), len(self.plateaus) - 1)
         return np.array(self.plateaus[k][:3])
 
+    def _target(self, t: float) -> np.ndarray:
+        """:meth:`target` (not a copy), looked up again only when ``t`` leaves the last plateau."""
+        if t < self.t0:
+            return np.zeros(3)
+        if self._k < 0 or not self._from <= t < self._until:
+            k = min(int(np.searchsorted(self.ends, t, side="right")), len(self.plateaus) - 1)
+            self._k, self._target_k = k, np.array(self.plateaus[k][:3])
+            self._from = self.ends[k - 1] if k > 0 else self.t0
+            self._until = self.ends[k] if k < len(self.plateaus) - 1 else np.inf
+        return self._target_k
+
     def __call__(self, t: float, dt: float, state=None) -> np.ndarray:
         """The command (3,) at ``t``, ``dt`` after the last call (``state``: unused here; a path
         follower reads the robot's pose from it)."""
-        limit = np.array([self.rate, self.rate, self.yaw_rate]) * dt
-        self.cmd += np.clip(self.target(t) - self.cmd, -limit, limit)
+        lim = self._limits
+        if lim is None or lim[0] != dt:
+            limit = np.array([self.rate, self.rate, self.yaw_rate]) * dt
+            lim = self._limits = (dt, limit, -limit)
+        # np.clip(x, -limit, limit), as two ufuncs (the same figures, less overhead)
+        step = np.subtract(self._target(t), self.cmd)
+        np.maximum(step, lim[2], out=step)
+        np.minimum(step, lim[1], out=step)
+        self.cmd += step
         return self.cmd.copy()
 
 

@@ -132,6 +132,8 @@ class Episode:
         self.viewer = viewer
         self.feet = robot.feet
         self._foot_force = getattr(controller, "needs_foot_force", True)
+        # foot -> normal force straight from the engine (Backend.foot_normal_forces), where it has it
+        self._foot_forces = getattr(backend, "foot_normal_forces", None)
         if self.disturbances.pelvis_force is not None:
             backend.set_external_force(self.disturbances.pelvis_force)
         self.ticks = 0
@@ -161,8 +163,11 @@ class Episode:
         state = sim.measured_state()
         contacts = foot_force = None
         if self._foot_force:
-            contacts = sim.contacts()
-            foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in self.feet.items()}
+            if self.viewer is None and self._foot_forces is not None:  # (the viewer draws the contacts)
+                foot_force = self._foot_forces(self.feet)
+            else:
+                contacts = sim.contacts()
+                foot_force = {f: sum(contacts[c].normal_force for c in names) for f, names in self.feet.items()}
         command = self.command(state.t, sim.control_dt, state)
         bias = self.disturbances.velocity_bias
         t0 = time.perf_counter()

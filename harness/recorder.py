@@ -26,23 +26,45 @@ class TimeSeries:
     def __init__(self) -> None:
         self._data: dict[str, np.ndarray] = {}
         self._rows: dict[str, int] = {}
+        self._shapes: dict[str, tuple] = {}  # each column's row shape
 
     def add(self, **values) -> None:
+        self.add_columns(values)
+
+    def add_columns(self, values: dict) -> None:
+        """:meth:`add` with the columns in a mapping (name -> value): one row each."""
+        data, rows, shapes = self._data, self._rows, self._shapes
         for name, value in values.items():
-            buf = self._data.get(name)
-            n = self._rows.get(name, 0)
-            if buf is None:
-                row = np.asarray(value, dtype=float)
-                buf = self._data[name] = np.empty((INITIAL_ROWS, *row.shape))
-            elif n == len(buf):
-                grown = np.empty((2 * n, *buf.shape[1:]))
-                grown[:n] = buf
-                buf = self._data[name] = grown
-            if np.shape(value) != buf.shape[1:]:
+            n = rows.get(name, 0)
+            shape = shapes.get(name)
+            if shape is None or n == len(data[name]):
+                self._make_room(name, value, n)
+                shape = shapes[name]
+            # the row's shape: a plain float (or bool, int) is (), an array its own (cheap checks first)
+            kind = type(value)
+            if kind is float or kind is bool or kind is int:
+                ok = shape == ()
+            elif kind is np.ndarray:
+                ok = value.shape == shape
+            else:
+                ok = np.shape(value) == shape
+            if not ok:
                 raise ValueError(f"column {name!r}: row {n} has shape {np.shape(value)}, the column's rows "
-                                 f"{buf.shape[1:]}")
-            buf[n] = value
-            self._rows[name] = n + 1
+                                 f"{shape}")
+            data[name][n] = value
+            rows[name] = n + 1
+
+    def _make_room(self, name: str, value, n: int) -> None:
+        """A new column (its row shape from ``value``) or a full one doubled."""
+        buf = self._data.get(name)
+        if buf is None:
+            row = np.asarray(value, dtype=float)
+            self._data[name] = np.empty((INITIAL_ROWS, *row.shape))
+            self._shapes[name] = row.shape
+        else:
+            grown = np.empty((2 * n, *buf.shape[1:]))
+            grown[:n] = buf
+            self._data[name] = grown
 
     def rows(self, name: str) -> int:
         """Rows recorded in column ``name`` (0: none)."""
@@ -70,6 +92,6 @@ def record_tick(series: TimeSeries, tick) -> None:
     :meth:`walking.standing.StandingTelemetry.columns`), and a row of per-step columns for
     each touchdown of the tick (``telemetry.step_columns()``)."""
     tel = tick.telemetry
-    series.add(**tel.columns(tick))
+    series.add_columns(tel.columns(tick))
     for row in tel.step_columns():
-        series.add(**row)
+        series.add_columns(row)

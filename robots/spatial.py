@@ -106,7 +106,8 @@ def base_roll_pitch(q: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | flo
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(3, 3) rotation of a unit quaternion ``[x y z w]`` (4,) (Pinocchio's order)."""
-    x, y, z, w = q
+    # a float64 array as Python floats: the same IEEE products and sums as on numpy scalars, cheaper
+    x, y, z, w = q.tolist() if type(q) is np.ndarray and q.dtype == np.float64 else q
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
@@ -116,7 +117,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def yaw_of(rot: np.ndarray) -> float:
     """Yaw (rad) of a rotation matrix (3, 3): the heading of its x axis in the ground plane."""
-    return float(np.arctan2(rot[1, 0], rot[0, 0]))
+    return math.atan2(float(rot[1, 0]), float(rot[0, 0]))  # (libm's, as np.arctan2's on one pair)
 
 
 def wrap_angle(a: float) -> float:
@@ -126,7 +127,8 @@ def wrap_angle(a: float) -> float:
 
 def rot_z(yaw: float) -> np.ndarray:
     """(3, 3) rotation about the vertical axis by ``yaw`` (rad)."""
-    c, s = np.cos(yaw), np.sin(yaw)
+    yaw = float(yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
@@ -144,8 +146,9 @@ def tilt_matrix(roll: float, pitch: float) -> np.ndarray:
 def base_tilt_deg(q: np.ndarray) -> float:
     """Angle between the base z axis and the world vertical, degrees (q: a free-flyer
     configuration (nq,), quaternion x, y, z, w at ``q[3:7]``)."""
-    x, y = q[3], q[4]  # R[2, 2] = 1 - 2 (x^2 + y^2) for the unit quaternion (x, y, z, w)
-    return float(np.degrees(np.arccos(np.clip(1 - 2 * (x * x + y * y), -1.0, 1.0))))
+    x, y = float(q[3]), float(q[4])  # R[2, 2] = 1 - 2 (x^2 + y^2) for the unit quaternion (x, y, z, w)
+    # (math's functions: libm's, as numpy's on one float, the same figures for a fraction of the cost)
+    return math.degrees(math.acos(min(max(1 - 2 * (x * x + y * y), -1.0), 1.0)))
 
 
 def quat_mul_xyzw(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -222,6 +222,17 @@ def test_force_profile_failing_mid_run_is_reported(cassie):
             s.step(np.zeros(s.nu))
 
 
+def test_foot_normal_forces_are_the_sums_of_the_contacts(sim, cassie):
+    """The engine's fast foot sums (MuJoCo) are contacts()'s own figures, bit for bit."""
+    sim.reset()
+    for _ in range(60):  # standing, falling onto the feet
+        sim.step(np.zeros(cassie.nu))
+        contacts = sim.contacts()
+        want = {f: sum(contacts[c].normal_force for c in names) for f, names in cassie.feet.items()}
+        assert sim.foot_normal_forces(cassie.feet) == want
+    assert min(want.values()) > 10.0  # (both feet on the floor: sums of real contacts compared)
+
+
 def test_closed_backend_refuses_work(cassie):
     for name in ENGINES:
         s = backends.make(name, cassie)

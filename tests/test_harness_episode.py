@@ -28,6 +28,36 @@ def test_recorder_grows_and_keeps_rows():
     assert series.rows("step_t") == 0 and "step_t" not in series.arrays()
 
 
+def test_recorder_checks_every_row_shape_on_its_fast_path():
+    series = TimeSeries()
+    series.add_columns({"t": 0.0, "q": np.zeros(3), "ok": True, "n": np.float64(2.0)})
+    series.add_columns({"t": 1.0, "q": np.ones(3), "ok": False, "n": 3})
+    with pytest.raises(ValueError, match="column 't': row 2 has shape \\(3,\\)"):
+        series.add_columns({"t": np.ones(3)})       # an array where the rows are scalars
+    with pytest.raises(ValueError, match="column 'q': row 2 has shape \\(\\)"):
+        series.add_columns({"q": 1.0})              # a float where the rows are (3,)
+    with pytest.raises(ValueError, match="column 'q': row 2 has shape \\(2,\\)"):
+        series.add_columns({"q": (1.0, 2.0)})       # a sequence of another shape
+    arr = series.arrays()
+    assert arr["ok"].tolist() == [1.0, 0.0] and arr["n"].tolist() == [2.0, 3.0] and series.rows("q") == 2
+    np.testing.assert_array_equal(arr["q"], [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+
+
+def test_velocity_profile_is_the_rate_limited_plateaus():
+    """The command (its cached plateau lookup) against the definition: each tick moves the last
+    command towards the plateau of t by at most rate * dt (np.clip), the same figures."""
+    plateaus = [(0.0, 0.0, 1.0), (0.5, 0.0, 2.0), (1.0, 0.1, 0.3, 1.0), (0.0, 0.3, 2.0)]
+    prof = VelocityProfile(plateaus, 1.5, 0.5)
+    cmd = np.zeros(3)
+    limit = np.array([0.5, 0.5, prof.yaw_rate]) * 1e-3
+    for k in range(8000):
+        t = k * 1e-3
+        cmd = cmd + np.clip(prof.target(t) - cmd, -limit, limit)
+        got = prof(t, 1e-3)
+        assert np.array_equal(got, cmd), (t, got, cmd)
+    assert got.tolist() == [0.0, 0.3, 0.0] and prof(20.0, 1e-3).tolist() == [0.0, 0.3, 0.0]
+
+
 def test_gaits_build_a_walking_controller_without_an_example():
     g1 = robots.load("g1")
     cfg = walking_config("g1", controller="hlip")

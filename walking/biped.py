@@ -41,6 +41,7 @@ class BipedGeometry(GaitGeometry):
         self._foot_rot0 = {f: cache.placement(i).rotation.copy() for f, i in self._foot_body.items()}
         self._base = cache.frame_id(robot.base_frame)
         self._pivot_offset = {f: self._pivot(f) if cfg.s2s_origin == "pivot" else np.zeros(3) for f in LEGS}
+        self._pivots: dict[str, tuple] = {}  # leg -> ((cache stamp, leg), pivot position (3,))
         # contact points of each foot about its pivot, horizontal, standing pose (m, (k, 2))
         self.foot_points = {f: np.array([(cache.placement(cache.frame_id(c)).translation
                                           - self.pivot_position(f))[:2] for c in robot.feet[f]])
@@ -53,6 +54,7 @@ class BipedGeometry(GaitGeometry):
             self._yaw_targets, self._yaw_weights = np.zeros(len(iq)), np.zeros(len(iq))
         self.swing_start = np.zeros(2)
         self._swing_yaw_start = 0.0
+        self._clearance: tuple = (None, 0.0)  # ((stance, turn), the lateral step they need)
 
     # ------------------------------------------------------------------ setup
     def _ankle_motor(self, foot: str) -> int:
@@ -93,9 +95,17 @@ class BipedGeometry(GaitGeometry):
         return (leg,)
 
     def pivot_position(self, leg: str) -> np.ndarray:
-        """(3,) world position of the pivot of foot ``leg`` (see :attr:`WalkingConfig.s2s_origin`)."""
+        """(3,) world position of the pivot of foot ``leg`` (see :attr:`WalkingConfig.s2s_origin`);
+        computed once per state of the cache (the same array until the cache's next update: read it,
+        do not write it)."""
+        key = (self.cache.stamp, leg)
+        hit = self._pivots.get(leg)
+        if hit is not None and hit[0] == key:
+            return hit[1]
         sole = self.cache.placement(self.sole[leg])
-        return sole.translation + sole.rotation @ self._pivot_offset[leg]
+        pivot = sole.translation + sole.rotation @ self._pivot_offset[leg]
+        self._pivots[leg] = (key, pivot)
+        return pivot
 
     def ground_point(self, leg: str) -> np.ndarray:
         """(3,) world position of foot ``leg``'s sole."""
@@ -156,11 +166,17 @@ class BipedGeometry(GaitGeometry):
         Both feet are their contact points about their pivots (standing pose, step frame);
         every swing point must be on the swing side of every stance point by ``lateral_min``.
         """
+        key = (stance, turn)
+        if self._clearance[0] == key:  # (the same stance and turn: the same need)
+            need = self._clearance[1]
+            sign = stance.lateral_sign
+            return u_y if sign * u_y >= need else sign * need
         sign = stance.lateral_sign  # the side the swing foot lands on
         rot = rot_z(turn)[:2, :2]
         stance_y = self.foot_points[stance.value][:, 1]
         swing_y = (self.foot_points[stance.other.value] @ rot.T)[:, 1]
         need = self.config.step_limits.lateral_min + max(np.max(sign * stance_y) - np.min(sign * swing_y), 0.0)
+        self._clearance = (key, need)
         return u_y if sign * u_y >= need else sign * need
 
     def set_swing_references(self, stance: Stance, pivot: np.ndarray, ground: np.ndarray, rz: np.ndarray,
@@ -210,7 +226,8 @@ class BipedGeometry(GaitGeometry):
                 delta = wrap_angle(swing_heading - self._foot_yaw(foot))
                 weights[k] = self.config.swing_yaw_weight
             targets[k] = q[task.iq[k]] + sign * delta
-        np.clip(targets, self._yaw_lo, self._yaw_hi, out=targets)
+        np.maximum(targets, self._yaw_lo, out=targets)  # np.clip, as two ufuncs (the same figures)
+        np.minimum(targets, self._yaw_hi, out=targets)
         self.wbc.set_leg_yaw(targets, weights)
 
 

@@ -30,6 +30,7 @@ Nothing is robot-specific: feet, soles and motors come from the model.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 
@@ -55,7 +56,7 @@ def command_of(v_des) -> tuple[float, float, float]:
     if len(v_des) not in (2, 3):
         raise ValueError(f"v_des must be (v_x, v_y) or (v_x, v_y, omega_z), got {v_des!r}")
     cmd = tuple(float(x) for x in v_des) + (0.0,) * (3 - len(v_des))
-    if not all(np.isfinite(cmd)):
+    if not all(map(math.isfinite, cmd)):
         raise ValueError(f"v_des must be finite, got {v_des!r}")
     return cmd
 
@@ -207,6 +208,10 @@ class StepCycle:
         self._slips: deque = deque(maxlen=10)  # stance displacement of the last steps, m (the usual creep)
         self._phase = "settle"
         self._com_height_ref = 0.0
+        self._base_rot: tuple = (None, None)  # (base heading, rot_z of it) of the last walking tick
+        self._heading_rot: tuple = (None, None)  # (heading, its (2, 2) rotation) for the telemetry
+        self._zero3 = np.zeros(3)
+        self._zero3.flags.writeable = False
         #: the ground's slope from the footholds (None: level ground assumed)
         self.ground_slope = GroundSlope(cfg.ground_slope) if cfg.ground_slope is not None else None
 
@@ -343,8 +348,10 @@ class StepCycle:
         """The telemetry of the tick that just ran (``n_steps``: the steps before it)."""
         stance = self.clock.stance
         pivot = self.pivot_position(stance.value)  # the origin of the S2S state
-        c, s = np.cos(self.heading), np.sin(self.heading)
-        rot = np.array([[c, -s], [s, c]])
+        if self._heading_rot[0] != self.heading:  # (it changes at touchdowns)
+            c, s = np.cos(self.heading), np.sin(self.heading)
+            self._heading_rot = (self.heading, np.array([[c, -s], [s, c]]))
+        rot = self._heading_rot[1]
         p = rot @ self.x_pre[:, 0]
         vel = rot @ self.x_pre[:, 1]
         predicted = np.array([pivot[0] + p[0], pivot[1] + p[1], pivot[2] + self.config.z0, vel[0], vel[1], 0.0])
@@ -447,10 +454,16 @@ class StepCycle:
         tau_raw = t_step / cfg.t_ssp  # > 1 while a late touchdown is awaited
         tau = min(tau_raw, 1.0)
         # --- S2S: predicted pre-impact state and step
-        self.x_now[:] = (x_sag, x_lat)
+        self.x_now[0] = x_sag
+        self.x_now[1] = x_lat
         t_impact = self.impact_timer.value
-        self.x_pre[0] = self.hlip.predict_pre_impact(x_sag, t_step, t_impact)
-        self.x_pre[1] = self.hlip.predict_pre_impact(x_lat, t_step, t_impact)
+        if not all(map(math.isfinite, self.x_now.ravel().tolist())):
+            self.hlip.predict_pre_impact(x_sag, t_step, t_impact)  # raises the error naming the state
+            self.hlip.predict_pre_impact(x_lat, t_step, t_impact)
+        # hlip.predict_pre_impact of both axes, the transition to the impact computed once
+        to_impact = self.hlip.ssp_transition(max(t_impact - t_step, 0.0))
+        self.x_pre[0] = to_impact @ x_sag
+        self.x_pre[1] = to_impact @ x_lat
         if tau < cfg.step_freeze_phase or not self._step_planned:
             # Desired steps u* = v T of the S2S orbit, with the step period that is walked: the
             # velocity from foot placement is the step length over the measured duration.
@@ -477,7 +490,9 @@ class StepCycle:
         dz, dvz = self._ground_under_com(stance)
         self.wbc.com.set_reference(np.array([pos[0], pos[1], ground[2] + dz + com.pos]),
                                    np.array([vel[0], vel[1], com.vel + dvz]), np.array([acc[0], acc[1], com.acc]))
-        self.wbc.base_orientation.set_reference(rot_z(self.base_heading), np.array([0.0, 0.0, wz]), np.zeros(3))
+        if self._base_rot[0] != self.base_heading:  # (it turns only with a yaw-rate command)
+            self._base_rot = (self.base_heading, rot_z(self.base_heading))
+        self.wbc.base_orientation.set_reference(self._base_rot[1], np.array([0.0, 0.0, wz]), self._zero3)
         # --- QP
         t1 = time.perf_counter()
         res = self.wbc.solve(q, v)

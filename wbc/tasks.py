@@ -106,10 +106,11 @@ class Task:
 
     def set_reference(self, pos=None, vel=None, acc=None) -> None:
         """Set the reference trajectory point (position-like, velocity (dim,), acceleration (dim,))."""
+        params = self._params
         if vel is not None:
-            self.v_ref[:] = vel
+            params[3] = vel  # (v_ref)
         if acc is not None:
-            self.a_ref[:] = acc
+            params[4] = acc  # (a_ref)
         if pos is not None:
             self._set_position(pos)
 
@@ -135,6 +136,9 @@ class ComTask(Task):
         self.target = np.zeros(self.dim)
 
     def _set_position(self, pos) -> None:
+        if type(pos) is np.ndarray and pos.shape == (3,) and pos.dtype == np.float64:  # (the 1 kHz case)
+            self.target[:] = pos[self._ax]
+            return
         self.target[:] = np.asarray(pos, float)[self.axes] if np.size(pos) == 3 else pos
 
     def terms_source(self):
@@ -175,6 +179,9 @@ class FramePositionTask(_FrameTask):
         self.target = np.zeros(self.dim)
 
     def _set_position(self, pos) -> None:
+        if type(pos) is np.ndarray and pos.shape == (3,) and pos.dtype == np.float64:  # (the 1 kHz case)
+            self.target[:] = pos[self._ax]
+            return
         self.target[:] = np.asarray(pos, float)[self.axes] if np.size(pos) == 3 else pos
 
     def terms_source(self):
