@@ -197,24 +197,12 @@ class MujocoBackend(Backend):
         m, d = self.model, self.data
         if d.ncon:
             con = d.contact
-            g1, g2 = con.geom1, con.geom2
-            floor = self._floor_id
-            hits = np.flatnonzero((g1 == floor) | (g2 == floor)).tolist()
-            if hits:
-                k = len(hits)
-                rows = self._f6_rows
-                if len(rows) < k:
-                    rows = self._f6_rows = np.zeros((max(k, 16), 6))
-                f6 = rows[:k]
-                for r, i in enumerate(hits):
-                    mujoco.mj_contactForce(m, d, i, f6[r])
-                idx = np.array(hits)
-                geoms = np.where(g1[idx] == floor, g2[idx], g1[idx]).tolist()
-                point = self._contact_geom
-                for g, fn in zip(geoms, f6[:, 0].tolist()):
-                    name = point.get(g)
-                    if name is not None:
-                        point_force[name] += fn
+            floor, point, f6 = self._floor_id, self._contact_geom, self._f6
+            for i, (g1, g2) in enumerate(zip(con.geom1.tolist(), con.geom2.tolist())):
+                name = point.get(g2 if g1 == floor else g1) if floor in (g1, g2) else None
+                if name is not None:  # a foot's contact point on the floor (body shells do not count)
+                    mujoco.mj_contactForce(m, d, i, f6)
+                    point_force[name] += float(f6[0])
         return {f: sum(point_force[c] for c in names) for f, names in feet.items()}
 
     def _engine_close(self) -> None:

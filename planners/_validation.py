@@ -44,6 +44,11 @@ def _finite_scalar(value: Any, name: str) -> float:
 
 def array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     """Return ``value`` as a new float array of exactly ``shape`` with finite entries."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shape and value.size <= 16:
+        # the controllers' small states, every tick: the same copy, finiteness read as floats
+        arr = np.array(value, dtype=float)
+        if all(map(math.isfinite, arr.ravel().tolist())):
+            return arr
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):

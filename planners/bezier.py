@@ -85,5 +85,19 @@ class Bezier:
         ``db/dt = b'(s) / duration``, ``d2b/dt2 = b''(s) / duration^2``.
         """
         duration = check.positive(duration, "duration")
-        d1 = self.derivative()
-        return TrajectoryPoint(self(s), d1(s) / duration, d1.derivative()(s) / duration**2)
+        d1 = self._derivative
+        d2 = d1._derivative
+        fast = self._scalar_coeffs
+        if fast is not None and isinstance(s, (float, int)):  # (what __call__ does, three times, in one call)
+            return TrajectoryPoint(_scalar_value(fast, s), _scalar_value(d1._scalar_coeffs, s) / duration,
+                                   _scalar_value(d2._scalar_coeffs, s) / duration**2)
+        return TrajectoryPoint(self(s), d1(s) / duration, d2(s) / duration**2)
+
+
+def _scalar_value(fast: list[float], s: float) -> float:
+    """``b(s)`` of a scalar curve from its ``C(n, i) c_i`` (:meth:`Bezier.__call__`'s sum, term by term)."""
+    n, u, value, sp = len(fast) - 1, 1.0 - s, 0.0, 1.0
+    for i, c in enumerate(fast):
+        value += c * sp * u ** (n - i)
+        sp *= s
+    return value

@@ -223,6 +223,12 @@ class StepTrajectories:
         if start.shape != target.shape:
             raise ValueError(f"start and target must have the same shape, got {start.shape} and {target.shape}")
         b = _evaluate(self.horizontal_curve, tau, duration)
+        if start.shape == (2,) and type(b.pos) is float:  # (x, y) every tick: the same products, as floats
+            (s0, s1), (u0, u1) = start.tolist(), target.tolist()
+            d0, d1 = u0 - s0, u1 - s1
+            p, v, a = b
+            return TrajectoryPoint(np.array([s0 + p * d0, s1 + p * d1]), np.array([v * d0, v * d1]),
+                                   np.array([a * d0, a * d1]))
         delta = target - start
         return _squeeze(TrajectoryPoint(start + b.pos * delta, b.vel * delta, b.acc * delta))
 

@@ -660,5 +660,9 @@ class Stepping3D:
 
 
 def _pair(value, name: str) -> tuple[float, float]:
+    if type(value) is tuple and len(value) == 2:  # (the walking controller's, every tick)
+        a, b = value
+        if type(a) is float and type(b) is float and math.isfinite(a) and math.isfinite(b):
+            return a, b
     arr = check.array(value, (2,), name)
     return float(arr[0]), float(arr[1])

@@ -144,3 +144,20 @@ def test_frame_set_matches_per_frame_pinocchio(cassie, state, n_frames):
     for k, i in enumerate(ids[:2]):
         np.testing.assert_allclose(fs.rot[k], d.oMf[i].rotation, atol=1e-15)
     np.testing.assert_allclose(fs.JA_flat[fs.com_row:, :m.nv], d.Jcom)
+
+
+def test_cache_translation_and_rotation_are_the_placements_own(cassie, state):
+    """KinematicsCache.translation / rotation (views of the frame table) are each frame's
+    placement, bit for bit, laid out as Pinocchio's (so products with them are the same), and
+    follow the next update."""
+    q, v = state
+    cache = KinematicsCache(cassie.model)
+    x = np.array([0.3, -1.7, 2.1])
+    for qq in (cassie.q_stand, q):
+        cache.update(qq, v)
+        for fid in range(cassie.model.nframes):
+            oMf = cache.placement(fid)
+            rot = cache.rotation(fid)
+            assert np.array_equal(cache.translation(fid), oMf.translation) and np.array_equal(rot, oMf.rotation)
+            assert rot.flags.f_contiguous == oMf.rotation.flags.f_contiguous
+            assert np.array_equal(rot @ x, oMf.rotation @ x)

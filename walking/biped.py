@@ -102,14 +102,14 @@ class BipedGeometry(GaitGeometry):
         hit = self._pivots.get(leg)
         if hit is not None and hit[0] == key:
             return hit[1]
-        sole = self.cache.placement(self.sole[leg])
-        pivot = sole.translation + sole.rotation @ self._pivot_offset[leg]
+        cache, fid = self.cache, self.sole[leg]
+        pivot = cache.translation(fid) + cache.rotation(fid) @ self._pivot_offset[leg]
         self._pivots[leg] = (key, pivot)
         return pivot
 
     def ground_point(self, leg: str) -> np.ndarray:
         """(3,) world position of foot ``leg``'s sole."""
-        return self.cache.placement(self.sole[leg]).translation
+        return self.cache.translation(self.sole[leg])
 
     def passive_motors(self, stance: Stance) -> np.ndarray:
         """The stance ankle, where ``zero_stance_ankle_torque``."""
@@ -153,7 +153,7 @@ class BipedGeometry(GaitGeometry):
 
     def _foot_yaw(self, foot: str) -> float:
         """Yaw (rad) of ``foot`` relative to its standing orientation."""
-        return yaw_of(self.cache.placement(self._foot_body[foot]).rotation @ self._foot_rot0[foot].T)
+        return yaw_of(self.cache.rotation(self._foot_body[foot]) @ self._foot_rot0[foot].T)
 
     def adjust_step(self, u_cmd: np.ndarray, stance: Stance, turn: float) -> None:
         """The lateral step widened so that the feet do not cross (:meth:`clear_stance_foot`)."""
@@ -186,7 +186,7 @@ class BipedGeometry(GaitGeometry):
         and the hip-yaw outputs; returns the swing sole reference (3,)."""
         cfg, cache = self.config, self.cache
         swing = stance.other.value
-        offset = cache.placement(self.sole[swing]).rotation @ self._pivot_offset[swing]
+        offset = cache.rotation(self.sole[swing]) @ self._pivot_offset[swing]
         pos = self.steer_swing_foot(swing, self.swing_start, u_cmd, s_hor, pivot, ground, rz, vertical, t_impact,
                                     offset)
         # swing foot yaw: from its lift-off yaw to the landing heading (smoothstep over the swing)
@@ -194,7 +194,7 @@ class BipedGeometry(GaitGeometry):
         swing_heading = self._swing_yaw_start + blend * wrap_angle(next_heading - self._swing_yaw_start)
         swing_rot = self._foot_rot0[swing]
         if cfg.swing_orientation == "stance":  # the ground under the stance foot, heading included
-            floor = cache.placement(self._foot_body[stance.value]).rotation @ self._foot_rot0[stance.value].T
+            floor = cache.rotation(self._foot_body[stance.value]) @ self._foot_rot0[stance.value].T
             swing_rot = rot_z(swing_heading - yaw_of(floor)) @ floor @ swing_rot
         else:
             swing_rot = rot_z(swing_heading) @ swing_rot
@@ -216,7 +216,7 @@ class BipedGeometry(GaitGeometry):
         if task is None or not task.active:
             return
         q = self.cache.q
-        base_yaw = yaw_of(self.cache.placement(self._base).rotation)
+        base_yaw = yaw_of(self.cache.rotation(self._base))
         targets, weights = self._yaw_targets, self._yaw_weights
         for k, (foot, (_, sign)) in enumerate(self.wbc.leg_yaw_joints.items()):
             if foot == stance.value:

@@ -228,10 +228,10 @@ class StepCycle:
         """(sagittal (2,), lateral (2,)) S2S states ``[p, v]`` relative to the stance pivot."""
         ps = self.pivot_position(self.clock.stance.value)
         rz = self.rz
-        p = rz.T @ (self.cache.com - ps)
-        v = rz.T @ self.cache.com_velocity
-        b = self.velocity_bias
-        return np.array([p[0], v[0] + b[0]]), np.array([p[1], v[1] + b[1]])
+        p0, p1, _ = (rz.T @ (self.cache.com - ps)).tolist()
+        v0, v1, _ = (rz.T @ self.cache.com_velocity).tolist()
+        b0, b1 = self.velocity_bias.tolist()
+        return np.array([p0, v0 + b0]), np.array([p1, v1 + b1])
 
     # ------------------------------------------------------------------ phases
     def enter(self, phase: str, stance: Stance | None = None) -> None:
@@ -352,9 +352,10 @@ class StepCycle:
             c, s = np.cos(self.heading), np.sin(self.heading)
             self._heading_rot = (self.heading, np.array([[c, -s], [s, c]]))
         rot = self._heading_rot[1]
-        p = rot @ self.x_pre[:, 0]
-        vel = rot @ self.x_pre[:, 1]
-        predicted = np.array([pivot[0] + p[0], pivot[1] + p[1], pivot[2] + self.config.z0, vel[0], vel[1], 0.0])
+        p0, p1 = (rot @ self.x_pre[:, 0]).tolist()
+        v0, v1 = (rot @ self.x_pre[:, 1]).tolist()
+        c0, c1, c2 = pivot.tolist()
+        predicted = np.array([c0 + p0, c1 + p1, c2 + self.config.z0, v0, v1, 0.0])
         sole = self.geometry.ground_point(stance.value).copy()
         if self._phase == "walk":
             height_ref = self._com_height_ref

@@ -182,6 +182,22 @@ class KinematicsCache:
     def placement(self, fid: int) -> pin.SE3:
         return self.data.oMf[fid]
 
+    def translation(self, fid: int) -> np.ndarray:
+        """(3,) ``placement(fid).translation``: a live view of the same memory (read only), from
+        :attr:`frame_table` where it is there (a few times cheaper than through the SE3)."""
+        table = self.frame_table
+        if table is None:
+            return self.data.oMf[fid].translation
+        return table[fid, 9:]
+
+    def rotation(self, fid: int) -> np.ndarray:
+        """(3, 3) ``placement(fid).rotation``: a live view of the same memory (read only, column
+        ordered as Pinocchio's), from :attr:`frame_table` where it is there."""
+        table = self.frame_table
+        if table is None:
+            return self.data.oMf[fid].rotation
+        return table[fid, :9].reshape(3, 3).T
+
     def jacobian(self, fid: int) -> np.ndarray:
         """(6, nv) frame Jacobian, world-aligned axes at the frame origin (linear; angular)."""
         return pin.getFrameJacobian(self.model, self.data, fid, LWA)
