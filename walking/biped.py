@@ -41,6 +41,7 @@ class BipedGeometry(GaitGeometry):
         self._foot_rot0 = {f: cache.placement(i).rotation.copy() for f, i in self._foot_body.items()}
         self._base = cache.frame_id(robot.base_frame)
         self._pivot_offset = {f: self._pivot(f) if cfg.s2s_origin == "pivot" else np.zeros(3) for f in LEGS}
+        self._pivots: dict[str, tuple] = {}  # leg -> ((cache stamp, leg), pivot position (3,))
         # contact points of each foot about its pivot, horizontal, standing pose (m, (k, 2))
         self.foot_points = {f: np.array([(cache.placement(cache.frame_id(c)).translation
                                           - self.pivot_position(f))[:2] for c in robot.feet[f]])
@@ -53,6 +54,7 @@ class BipedGeometry(GaitGeometry):
             self._yaw_targets, self._yaw_weights = np.zeros(len(iq)), np.zeros(len(iq))
         self.swing_start = np.zeros(2)
         self._swing_yaw_start = 0.0
+        self._clearance: tuple = (None, 0.0)  # ((stance, turn), the lateral step they need)
 
     # ------------------------------------------------------------------ setup
     def _ankle_motor(self, foot: str) -> int:
@@ -93,13 +95,21 @@ class BipedGeometry(GaitGeometry):
         return (leg,)
 
     def pivot_position(self, leg: str) -> np.ndarray:
-        """(3,) world position of the pivot of foot ``leg`` (see :attr:`WalkingConfig.s2s_origin`)."""
-        sole = self.cache.placement(self.sole[leg])
-        return sole.translation + sole.rotation @ self._pivot_offset[leg]
+        """(3,) world position of the pivot of foot ``leg`` (see :attr:`WalkingConfig.s2s_origin`);
+        computed once per state of the cache (the same array until the cache's next update: read it,
+        do not write it)."""
+        key = (self.cache.stamp, leg)
+        hit = self._pivots.get(leg)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        cache, fid = self.cache, self.sole[leg]
+        pivot = cache.translation(fid) + cache.rotation(fid) @ self._pivot_offset[leg]
+        self._pivots[leg] = (key, pivot)
+        return pivot
 
     def ground_point(self, leg: str) -> np.ndarray:
         """(3,) world position of foot ``leg``'s sole."""
-        return self.cache.placement(self.sole[leg]).translation
+        return self.cache.translation(self.sole[leg])
 
     def passive_motors(self, stance: Stance) -> np.ndarray:
         """The stance ankle, where ``zero_stance_ankle_torque``."""
@@ -143,7 +153,7 @@ class BipedGeometry(GaitGeometry):
 
     def _foot_yaw(self, foot: str) -> float:
         """Yaw (rad) of ``foot`` relative to its standing orientation."""
-        return yaw_of(self.cache.placement(self._foot_body[foot]).rotation @ self._foot_rot0[foot].T)
+        return yaw_of(self.cache.rotation(self._foot_body[foot]) @ self._foot_rot0[foot].T)
 
     def adjust_step(self, u_cmd: np.ndarray, stance: Stance, turn: float) -> None:
         """The lateral step widened so that the feet do not cross (:meth:`clear_stance_foot`)."""
@@ -156,11 +166,17 @@ class BipedGeometry(GaitGeometry):
         Both feet are their contact points about their pivots (standing pose, step frame);
         every swing point must be on the swing side of every stance point by ``lateral_min``.
         """
+        key = (stance, turn)
+        if self._clearance[0] == key:  # (the same stance and turn: the same need)
+            need = self._clearance[1]
+            sign = stance.lateral_sign
+            return u_y if sign * u_y >= need else sign * need
         sign = stance.lateral_sign  # the side the swing foot lands on
         rot = rot_z(turn)[:2, :2]
         stance_y = self.foot_points[stance.value][:, 1]
         swing_y = (self.foot_points[stance.other.value] @ rot.T)[:, 1]
         need = self.config.step_limits.lateral_min + max(np.max(sign * stance_y) - np.min(sign * swing_y), 0.0)
+        self._clearance = (key, need)
         return u_y if sign * u_y >= need else sign * need
 
     def set_swing_references(self, stance: Stance, pivot: np.ndarray, ground: np.ndarray, rz: np.ndarray,
@@ -170,7 +186,7 @@ class BipedGeometry(GaitGeometry):
         and the hip-yaw outputs; returns the swing sole reference (3,)."""
         cfg, cache = self.config, self.cache
         swing = stance.other.value
-        offset = cache.placement(self.sole[swing]).rotation @ self._pivot_offset[swing]
+        offset = cache.rotation(self.sole[swing]) @ self._pivot_offset[swing]
         pos = self.steer_swing_foot(swing, self.swing_start, u_cmd, s_hor, pivot, ground, rz, vertical, t_impact,
                                     offset)
         # swing foot yaw: from its lift-off yaw to the landing heading (smoothstep over the swing)
@@ -178,7 +194,7 @@ class BipedGeometry(GaitGeometry):
         swing_heading = self._swing_yaw_start + blend * wrap_angle(next_heading - self._swing_yaw_start)
         swing_rot = self._foot_rot0[swing]
         if cfg.swing_orientation == "stance":  # the ground under the stance foot, heading included
-            floor = cache.placement(self._foot_body[stance.value]).rotation @ self._foot_rot0[stance.value].T
+            floor = cache.rotation(self._foot_body[stance.value]) @ self._foot_rot0[stance.value].T
             swing_rot = rot_z(swing_heading - yaw_of(floor)) @ floor @ swing_rot
         else:
             swing_rot = rot_z(swing_heading) @ swing_rot
@@ -200,7 +216,7 @@ class BipedGeometry(GaitGeometry):
         if task is None or not task.active:
             return
         q = self.cache.q
-        base_yaw = yaw_of(self.cache.placement(self._base).rotation)
+        base_yaw = yaw_of(self.cache.rotation(self._base))
         targets, weights = self._yaw_targets, self._yaw_weights
         for k, (foot, (_, sign)) in enumerate(self.wbc.leg_yaw_joints.items()):
             if foot == stance.value:
@@ -210,7 +226,8 @@ class BipedGeometry(GaitGeometry):
                 delta = wrap_angle(swing_heading - self._foot_yaw(foot))
                 weights[k] = self.config.swing_yaw_weight
             targets[k] = q[task.iq[k]] + sign * delta
-        np.clip(targets, self._yaw_lo, self._yaw_hi, out=targets)
+        np.maximum(targets, self._yaw_lo, out=targets)  # np.clip, as two ufuncs (the same figures)
+        np.minimum(targets, self._yaw_hi, out=targets)
         self.wbc.set_leg_yaw(targets, weights)
 
 
