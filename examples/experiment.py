@@ -26,8 +26,8 @@ import os
 import sys
 import time
 
-from harness.cli import (CONTROLLERS, SEED_LIMIT, add_plant_arguments, bounded_float, check_run_count, finite_float,
-                         parser, plant_draw, plant_options, positive_int, refuse, setup_logging)
+from harness.cli import (CONTROLLERS, SEED_LIMIT, add_plant_arguments, add_plot_argument, bounded_float,
+                         check_run_count, finite_float, parser, plant_draw, plant_options, positive_int, refuse, setup_logging)
 
 import numpy as np  # noqa: E402
 
@@ -210,6 +210,7 @@ def main_all(argv: list[str]) -> dict:
                    help="run on Ray: no ADDRESS = a Ray instance here with --jobs CPUs, else a cluster")
     p.add_argument("--report-only", action="store_true", help="write the report of the runs finished, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_plot_argument(p, batch=True)
     args = p.parse_args(argv)
     if args.viz:
         p.error("--viz: all runs many walks; view one with experiment.py eN --viz or walk.py --viz")
@@ -252,7 +253,7 @@ def main_all(argv: list[str]) -> dict:
 
     ext = (read_manifest(out) or {}).get("extent") or extent  # every engine, seed and controller run in DIR
     all_runs = paper_runs(tuple(c for c in CONTROLLERS if c in ext.get("controllers", controllers)), quick=args.quick)
-    extra = ["--duration", str(args.duration)] if args.duration else []
+    extra = (["--duration", str(args.duration)] if args.duration else []) + (["--no-plot"] if args.no_plot else [])
     specs = [RunSpec("walk", ("--robot", args.robot, "--backend", e, "--seed", str(s), "--controller", r.controller,
                               *r.args, *extra), run_folder(out, e, s, r),
                      labels={"experiment": r.experiment, "variant": r.variant, "controller": r.controller,

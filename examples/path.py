@@ -17,8 +17,8 @@ from __future__ import annotations
 import os
 import sys
 
-from harness.cli import (CONTROLLERS, add_plant_arguments, parser, plant_draw, plant_options, positive_float, refuse,
-                         setup_logging)
+from harness.cli import (CONTROLLERS, add_plant_arguments, add_plot_argument, chosen_plot, parser, plant_draw,
+                         plant_options, positive_float, refuse, setup_logging)
 
 import numpy as np  # noqa: E402  (after harness.cli: a Ctrl-C while numpy imports is one line)
 
@@ -91,6 +91,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--yaw-rate", type=positive_float, default=0.6, help="yaw-rate limit, rad/s")
     p.add_argument("--lookahead", type=positive_float, default=0.35, help="pure-pursuit lookahead, m")
     add_plant_arguments(p)
+    add_plot_argument(p)
     args = p.parse_args(argv)
     if args.speed > 1.5 or args.yaw_rate > 2.0:
         refuse(f"--speed must be <= 1.5 m/s and --yaw-rate <= 2 rad/s, got {args.speed:g} and {args.yaw_rate:g}")
@@ -201,7 +202,7 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
     }
     if command.path is not None and series.rows("t"):
         summary["waypoints"] = command.path.points.tolist()
-    return finish(out, summary, series, lambda s, png: plot(s, png, command))
+    return finish(out, summary, series, chosen_plot(args, lambda s, png: plot(s, png, command)))
 
 
 if __name__ == "__main__":

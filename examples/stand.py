@@ -15,8 +15,8 @@ from __future__ import annotations
 import os
 import sys
 
-from harness.cli import (MAX_DURATION, add_plant_arguments, bounded_float, finite_float, nonnegative_float, parser,
-                         plant_draw, plant_options, robot_description, setup_logging)
+from harness.cli import (MAX_DURATION, add_plant_arguments, add_plot_argument, bounded_float, chosen_plot, finite_float,
+                         nonnegative_float, parser, plant_draw, plant_options, robot_description, setup_logging)
 
 import numpy as np  # noqa: E402  (after harness.cli: a Ctrl-C while numpy imports is one line)
 
@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> dict:
                    help="the QP's torque limits as this fraction of the robot's, in (0, 1] (the plant's stay): "
                         "below what standing needs, the QP is infeasible and solved relaxed (see wbc.qp)")
     add_plant_arguments(p)
+    add_plot_argument(p)
     args = p.parse_args(argv)
     check_robot(args.robot, p)
     draw = plant_draw(args, p)
@@ -179,7 +180,7 @@ def stand(args, out: str, head: dict, draw, user_plant: dict) -> dict:
         "push_N": args.push, "push_direction": args.push_direction, "dip_m": args.dip,
         "tick_timings": {k: stats(v[:ticks]) for k, v in timing.items()},
     }
-    return finish(out, summary, series, plot)
+    return finish(out, summary, series, chosen_plot(args, plot))
 
 
 if __name__ == "__main__":

@@ -37,8 +37,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # t
 import importlib.util  # noqa: E402
 import sys  # noqa: E402
 
-from harness.cli import (CONTROLLERS, SEED_LIMIT, bounded_float, check_plant_fit, check_run_count,  # noqa: E402
-                         nonnegative_int, parser, plant_scale, positive_int, refuse, seed, setup_logging)
+from harness.cli import (CONTROLLERS, SEED_LIMIT, add_plot_argument, bounded_float, check_plant_fit,  # noqa: E402
+                         check_run_count, nonnegative_int, parser, plant_scale, positive_int, refuse, seed, setup_logging)
 
 import numpy as np  # noqa: E402
 
@@ -71,6 +71,8 @@ def make_specs(args, out: str) -> list[RunSpec]:
     common = ["--robot", args.robot, "--backend", args.backend, "--seed", str(args.seed), "--safeguards", args.safeguards]
     if args.duration:
         common += ["--duration", f"{args.duration:g}"]
+    if args.no_plot:
+        common += ["--no-plot"]
     for scenario in args.scenarios:  # plant by plant, so a partial sweep compares controllers on the same plants
         for tag, plant_args, labels in plants:
             for controller in args.controllers:
@@ -130,6 +132,7 @@ def main(argv: list[str] | None = None) -> dict:
                    help="run on Ray: no ADDRESS = Ray's local mode (a Ray instance on this machine with --jobs CPUs), "
                         "else a cluster address ('auto', 'ray://host:10001')")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_plot_argument(p, batch=True)
     args = p.parse_args(argv)
     try:
         args.plant_draw = random_plants(args, argv)

@@ -18,8 +18,8 @@ from __future__ import annotations
 import os
 import sys
 
-from harness.cli import (CONTROLLERS, add_plant_arguments, finite_float, nonnegative_float, parser, plant_draw,
-                         plant_options, positive_float, robot_description, setup_logging)
+from harness.cli import (CONTROLLERS, add_plant_arguments, add_plot_argument, chosen_plot, finite_float, nonnegative_float,
+                         parser, plant_draw, plant_options, positive_float, robot_description, setup_logging)
 from walking.gaits import PRESETS, ROBOT_GAITS
 from harness.recorder import TimeSeries, record_tick
 from harness.results import (RunGuard, WallClock, close_all, exit_status, finish, finish_early, release_folder,
@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--estimator", default="true", choices=("true", "kf", "inekf"),
                    help="what the controller sees: the engine's state (true) or a filter on the sensors (default %(default)s)")
     add_plant_arguments(p)
+    add_plot_argument(p)
     args = p.parse_args(argv)
     if args.robot.lower().endswith(".toml"):
         robot_description(args.robot, p)  # a spec whose files do not read: one line, before anything else
@@ -207,7 +208,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
                        plant_label=None if draw is None else draw.label, plant_file=args.plant)
     meta = {"title": title, "plateaus": plateaus_measured, "fell_at": sim_time if episode.fell else None,
             "z0": cfg.z0, "quality": summary["quality"]}
-    summary = finish(out, summary, series, lambda s, png: walk_plot(s, png, meta))
+    summary = finish(out, summary, series, chosen_plot(args, lambda s, png: walk_plot(s, png, meta)))
     for pl in plateaus_measured:
         yaw = f" yaw rate {pl['yaw_rate']:.3f} rad/s" if pl.get("yaw_rate") is not None and pl["commanded_yaw_rate"] else ""
         fmt = (lambda xs: "--" if xs is None else "[" + ", ".join(f"{x:+.3f}" for x in xs) + "]")

@@ -312,6 +312,32 @@ def parser(example: str, description: str, robots: tuple[str, ...] = ("cassie",)
     return p
 
 
+def add_plot_argument(p: argparse.ArgumentParser, batch: bool = False) -> None:
+    """``--no-plot``: skip drawing the figure (plot.png is then a placeholder saying so; the
+    summary and the time series are the same). Saves about a second a run where nobody looks
+    at the figure (the tests, scripted batches). ``batch``: the option of a batch, handed to
+    each of its walk.py runs (a resume without it runs them again, to draw their figures)."""
+    what = ("its runs draw no figure: each run's plot.png is a placeholder saying so (their summary.json and "
+            "timeseries.npz are the same; the batch's own figures are drawn)" if batch else
+            "do not draw the figure: plot.png is a placeholder saying so (summary.json and timeseries.npz are "
+            "the same)")
+    p.add_argument("--no-plot", action="store_true", help=what)
+
+
+def chosen_plot(args: argparse.Namespace, plot):
+    """``plot`` (``plot(arrays, path)``), or with ``--no-plot`` one that draws nothing (plot.png is
+    :func:`harness.results.finish`'s placeholder naming ``--no-plot``)."""
+    if not getattr(args, "no_plot", False):
+        return plot
+
+    def no_plot(series, path):
+        from .results import NoPlot
+
+        raise NoPlot("--no-plot")
+
+    return no_plot
+
+
 def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     """``--plant-seed/--plant-factors/--plant-scale``: simulate a randomized plant (robots.draw_plant);
     ``--plant/--plant-map``: simulate the user's own plant file."""

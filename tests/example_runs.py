@@ -1,10 +1,19 @@
 """Running the example scripts from the tests: each as a child process, as a user runs it
-(``python examples/<name>.py ...``); nothing imports examples/."""
+(``python examples/<name>.py ...``); nothing imports examples/.
+
+Refusals of bad input are also checked in this process (:func:`refusal`): the script's
+``main`` loaded with :func:`runpy.run_path` (not imported) and called on the arguments, its
+stderr and warnings captured; a few child processes per test keep the whole contract (one
+line on the real stderr, exit status 2, no traceback)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import logging
 import os
+import runpy
 import subprocess
 import sys
 
@@ -42,3 +51,55 @@ def run_example(name: str, out, *args: str, timeout: float = 1200) -> dict:
 def load_series(out) -> dict[str, np.ndarray]:
     with np.load(os.path.join(str(out), "timeseries.npz")) as z:
         return {k: z[k] for k in z.files}
+
+
+_MAINS: dict[str, object] = {}
+
+
+def example_main(name: str):
+    """``main`` of examples/<name>.py, the script run by :func:`runpy.run_path` under another
+    name than ``__main__`` (so it defines its functions and runs nothing; loaded once)."""
+    if name not in _MAINS:
+        _MAINS[name] = runpy.run_path(script_path(name), run_name=f"stepwise_example_{name}")["main"]
+    return _MAINS[name]
+
+
+def refusal(name: str, *args: str) -> tuple[object, str]:
+    """``main(args)`` of examples/<name>.py in this process: ``(exit code, stderr)`` of the
+    SystemExit it raises, with what it wrote on stderr and what it logged at WARNING and above
+    (a child process would print those on its stderr). An exception other than SystemExit is
+    the child's traceback: ``("exception", its traceback)``; a main that returns is not a
+    refusal: ``(None, stderr)``."""
+    import traceback
+    import warnings
+
+    err = io.StringIO()
+    handler = logging.StreamHandler(err)
+    handler.setLevel(logging.WARNING)
+    root = logging.getLogger()
+    root.addHandler(handler)
+    code: object = None
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), \
+                warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
+            try:
+                example_main(name)(list(args))
+            except SystemExit as exc:
+                code = exc.code
+            except Exception:  # noqa: BLE001 - what would be a traceback in a child
+                code = "exception"
+                err.write(traceback.format_exc())
+    finally:
+        root.removeHandler(handler)
+    for w in caught:  # (Python shows these on a child's stderr; deprecations only in __main__)
+        if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning)):
+            err.write(f"{w.category.__name__}: {w.message}\n")
+    return code, err.getvalue()
+
+
+def run_in_process(name: str, *args: str) -> subprocess.CompletedProcess:
+    """:func:`refusal` in the shape of :func:`run_script`'s answer (``returncode``, ``stderr``),
+    for the tests that check refusals the same way in a child and in this process."""
+    code, err = refusal(name, *args)
+    return subprocess.CompletedProcess([name, *args], code, "", err)

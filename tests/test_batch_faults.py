@@ -29,7 +29,8 @@ from harness.results import folder_in_use
 
 def sweep_args(controllers: tuple[str, ...] = ("hlip",), duration: str = "0.2") -> list[str]:
     """A sweep of one plant, runs of ``duration`` s (the walk's own start-up is most of its time)."""
-    return ["--plants", "1", "--controllers", *controllers, "--duration", duration, "--jobs", "1", "--no-progress"]
+    return ["--plants", "1", "--controllers", *controllers, "--duration", duration, "--jobs", "1", "--no-progress",
+            "--no-plot"]
 
 
 ONE = sweep_args()

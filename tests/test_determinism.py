@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import robots
 from harness.batch import ONE_THREAD
@@ -44,6 +45,7 @@ def test_the_same_qp_solved_by_fresh_controllers_is_identical():
         assert np.array_equal(tau, taus[0]), np.max(np.abs(tau - taus[0]))
 
 
+@pytest.mark.slow
 def test_a_walk_repeats_bit_for_bit_whatever_the_hash_seed(tmp_path):
     # --seed 1: the launch perturbation and sensor noise drawn from the seed are part of the run;
     # the second run also has one BLAS thread, as a batch worker does (harness.batch.ONE_THREAD)
@@ -52,7 +54,7 @@ def test_a_walk_repeats_bit_for_bit_whatever_the_hash_seed(tmp_path):
         out = tmp_path / f"hash{hash_seed}"
         env = {**os.environ, "PYTHONHASHSEED": hash_seed, **threads}
         res = subprocess.run([sys.executable, script_path("walk"), "--duration", "2.0", "--seed", "1",
-                              "--out", str(out)], capture_output=True, text=True, timeout=600, env=env)
+                              "--no-plot", "--out", str(out)], capture_output=True, text=True, timeout=600, env=env)
         assert res.returncode == 0, res.stderr[-2000:]
         outs.append(out / "timeseries.npz")
     a, b = (dict(np.load(p)) for p in outs)

@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 import pytest
-from example_runs import run_script
+from example_runs import run_in_process, run_script
 
 from harness import envelope as E
 
@@ -272,7 +272,8 @@ def test_polar_and_compare_plots_are_written(tmp_path):
 ])
 def test_bad_input_is_one_line_exit_2_before_any_folder(tmp_path, args, says):
     out = tmp_path / "env"
-    res = run_script("envelope", *args, *([] if "--compare" in args else ["--out", str(out)]), timeout=60)
+    run = run_script if args == ["--max-force", "-5"] else run_in_process  # (one in a child, the others here)
+    res = run("envelope", *args, *([] if "--compare" in args else ["--out", str(out)]))
     assert res.returncode == 2, res.stderr
     assert says in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert not out.exists()

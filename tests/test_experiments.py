@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from example_runs import run_example, run_script
+from example_runs import run_example, run_in_process, run_script
 
 import robots
 from harness.experiments import experiment_runs
@@ -31,9 +31,10 @@ def test_run_lists():
     assert len(e7) == 4 and all(r.controller != "hlip" for r in e7)
     with pytest.raises(ValueError, match="unknown experiment 'e9'"):
         experiment_runs("e9", ALL, [], [])
-    for bad in (["e9"], ["e2", "--jobs", "0"], ["e5", "--forces", "0"], ["e5", "--forces", "-1001"],
-                ["e5", "--forces", "nan"], ["e7", "--gammas", "0"]):
-        assert run_script("experiment", *bad).returncode == 2, bad
+    for k, bad in enumerate((["e9"], ["e2", "--jobs", "0"], ["e5", "--forces", "0"], ["e5", "--forces", "-1001"],
+                             ["e5", "--forces", "nan"], ["e7", "--gammas", "0"])):
+        # (the first in a child process, the others in this one)
+        assert (run_script if k == 0 else run_in_process)("experiment", *bad).returncode == 2, bad
 
 
 def test_foothold_drift():
@@ -51,6 +52,7 @@ def test_foothold_drift():
     assert drift == {"steps_0_80": pytest.approx(0.8 / 24.0), "steps_80_100": pytest.approx(0.2 / 6.0)}
 
 
+@pytest.mark.slow
 def test_short_experiment_writes_its_outputs(tmp_path):
     out = tmp_path / "e4"
     run_example("experiment", out, "e4", "--controllers", "hlip", "--duration", "3")
@@ -64,9 +66,11 @@ def test_short_experiment_writes_its_outputs(tmp_path):
     assert "drift_m_per_s" not in json.loads((out / "hlip/summary.json").read_text())  # no --drag: no drift
 
 
+@pytest.mark.slow
 def test_walk_with_a_drag_reports_the_drift(tmp_path):
     """walk.py --drag writes E5's drift (touchdowns 80-100): None when the walk has fewer."""
-    summary = run_example("walk", tmp_path / "w", "--controller", "hlip", "--drag=-20:0", "--duration", "2.5")
+    summary = run_example("walk", tmp_path / "w", "--controller", "hlip", "--drag=-20:0", "--duration", "2.5",
+                          "--no-plot")
     assert summary["drag"] == "-20:0" and "drift_m_per_s" in summary and summary["drift_m_per_s"] is None
 
 

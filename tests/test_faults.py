@@ -20,6 +20,7 @@ from argparse import Namespace
 import numpy as np
 import pytest
 
+import example_runs
 from example_runs import EXAMPLES, REPO, script_path
 
 from harness import cli, recorder, results
@@ -59,6 +60,7 @@ def load_results(out: str) -> tuple[dict, dict]:
 # ---------------------------------------------------------------- signals and errors
 
 
+@pytest.mark.slow
 def test_sigint_and_sigterm_mid_run_leave_complete_interrupted_results(tmp_path):
     """walk.py takes SIGTERM, stand.py SIGINT, both in their control loops; a second walk.py on
     the same --out is refused while the first one writes it."""
@@ -156,6 +158,7 @@ def test_exception_while_loading_leaves_error_results(tmp_path):
     assert summary["ticks"] == 0 and series == {} and "plot_error" in summary
 
 
+@pytest.mark.slow
 def test_experiment_interrupted_keeps_finished_runs_and_writes_its_comparison(tmp_path):
     out = str(tmp_path / "e4")
     proc = script("experiment", "e4", "--controllers", "hlip", "adaptive-state", "--duration", "30", "--out", out,
@@ -427,7 +430,20 @@ def not_xml_spec(folder) -> str:
     return str(folder / "NOT_XML.toml")
 
 
-def test_bad_options_are_one_line_and_exit_status_2(tmp_path):
+#: the cases run as child processes: one per script (the whole contract: one line on the real
+#: stderr, exit status 2, no traceback, no folder), and those that would reach for a Ray cluster
+#: or read /proc/self/mem from the test process; the others are refused in this process
+#: (example_runs.refusal: the script's main on the arguments), with the same checks
+IN_CHILD = {("walk", ("--duration", "inf")), ("walk", ("--robot", "NOT_XML.toml")), ("stand", ("--backend", "bullet")),
+            ("experiment", ("e7", "--gammas", "0")), ("sweep", ("--factors", "mass,wind")),
+            ("replay", ("TRUNCATED_NPZ",)), ("path", ("--path", "FAR_CSV")),
+            ("plant", ("check", "A_FILE", "A_FILE", "--robot", "atlas")),
+            ("sweep", ("--ray", "127.0.0.1:1")), ("experiment", ("all", "--ray", "127.0.0.1:1")),
+            ("path", ("--path", "/proc/self/mem"))}
+
+
+def bad_input_folder(tmp_path) -> None:
+    """The files the BAD cases name (relative to ``tmp_path``, their working folder)."""
     (tmp_path / "A_FILE").write_text("not a folder")
     np.savez(tmp_path / "full.npz", t=np.arange(100.0), q=np.zeros((100, 31)))
     (tmp_path / "TRUNCATED_NPZ").write_bytes((tmp_path / "full.npz").read_bytes()[:300])
@@ -435,8 +451,21 @@ def test_bad_options_are_one_line_and_exit_status_2(tmp_path):
     (tmp_path / "FAR_CSV").write_text("0,0\n1e300,0\n")
     (tmp_path / "TWICE_CSV").write_text("0,0\n0,0\n1,1\n")
     not_xml_spec(tmp_path)
-    pending = list(BAD)
+
+
+def test_bad_options_are_one_line_and_exit_status_2(tmp_path, monkeypatch):
+    bad_input_folder(tmp_path)
+    assert IN_CHILD <= {(name, tuple(args)) for name, args, _ in BAD}
     failures = []
+    monkeypatch.chdir(tmp_path)
+    for name, args, needle in BAD:
+        if (name, tuple(args)) in IN_CHILD:
+            continue
+        code, err = example_runs.refusal(name, *args)
+        lines = err.strip().splitlines()
+        if code != 2 or len(lines) != 1 or needle not in lines[0] or "Traceback" in err:
+            failures.append((name, args, code, err[-500:]))
+    pending = [case for case in BAD if (case[0], tuple(case[1])) in IN_CHILD]
     while pending:  # two at a time (the machine has two cores)
         batch, pending = pending[:2], pending[2:]
         procs = [(case, script(case[0], *case[1], cwd=str(tmp_path))) for case in batch]
@@ -506,6 +535,7 @@ def test_public_configs_refuse_bad_values():
 def test_g1_stands_in_pybullet(tmp_path):
     from example_runs import run_example
 
-    summary = run_example("stand", tmp_path / "g1", "--robot", "g1", "--backend", "pybullet", "--duration", "0.3")
+    summary = run_example("stand", tmp_path / "g1", "--robot", "g1", "--backend", "pybullet", "--duration", "0.3",
+                          "--no-plot")
     assert summary["status"] == "completed" and summary["ticks"] == 300 and summary["qp_failures"] == 0
     assert summary["max_tilt_deg"] < 1.0

@@ -8,7 +8,7 @@ import sys
 from types import SimpleNamespace
 
 import pytest
-from example_runs import run_script
+from example_runs import run_in_process, run_script
 
 from harness import sweeps
 
@@ -77,9 +77,10 @@ def test_the_start_scenario_is_the_first_plateau_of_e1_and_groups_name_their_see
 
 
 def test_bad_random_plant_options_are_one_line_errors(tmp_path):
-    for bad, msg in ((["--random-plants", "3", "--plants", "4"], "--random-plants"),
-                     (["--draw-seed", "4"], "--draw-seed"), (["--random-plants", "0"], "--random-plants")):
-        res = run_script("sweep", *bad, "--out", str(tmp_path / "x"))
+    for k, (bad, msg) in enumerate(((["--random-plants", "3", "--plants", "4"], "--random-plants"),
+                                    (["--draw-seed", "4"], "--draw-seed"), (["--random-plants", "0"], "--random-plants"))):
+        # (the first in a child process, the others in this one)
+        res = (run_script if k == 0 else run_in_process)("sweep", *bad, "--out", str(tmp_path / "x"))
         assert res.returncode == 2 and msg in res.stderr and len(res.stderr.strip().splitlines()) == 1, (bad, res.stderr)
 
 
@@ -124,7 +125,7 @@ def test_a_fresh_draw_through_the_real_engine(tmp_path):
     those run, recorded in report.json, and a resume with another draw seed is refused."""
     out = str(tmp_path / "fresh")
     common = ["--random-plants", "2", "--controllers", "hlip", "--scenarios", "start", "--duration", "2.2",
-              "--jobs", "1", "--no-progress", "--out", out]
+              "--jobs", "1", "--no-progress", "--no-plot", "--out", out]
     res = run_script("sweep", *common, "--draw-seed", "5")
     assert res.returncode == 0, res.stderr[-3000:]
     seeds = sweeps.draw_plant_seeds(2, 5)

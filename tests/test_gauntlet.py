@@ -194,6 +194,7 @@ def test_bad_options_are_one_line_and_exit_2(tmp_path):
 
 
 # ---------------------------------------------------------------- end to end
+@pytest.mark.slow
 def test_one_tiny_scenario_end_to_end_and_resumed(tmp_path):
     """``--quick --only e5-fx50 --duration 4``: one 4 s walk.py run (about 20 s; quality over its last second), a report, a flag
     against a synthetic baseline, then the same command again resumes (runs nothing), and the

@@ -93,7 +93,7 @@ def test_all_quick_writes_the_report_and_resumes(tmp_path):
     # one controller, 2 s runs: the plumbing of `all --quick` (the full quick report: docs/results/paper)
     out = tmp_path / "paper"
     args = ("all", "--quick", "--backend", "mujoco", "--controllers", "adaptive-state", "--duration", "2",
-            "--jobs", "2", "--no-progress", "--out", str(out))
+            "--jobs", "2", "--no-progress", "--no-plot", "--out", str(out))
     res = run_script("experiment", *args)
     assert res.returncode == 0, res.stderr[-3000:]
     report = json.loads((out / "report.json").read_text())

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from example_runs import run_example, run_script
+from example_runs import run_example, run_in_process, run_script
 
 from harness.commands import load_waypoints
 
@@ -27,7 +27,8 @@ def test_waypoint_files(tmp_path):
 @pytest.mark.parametrize("args", [["--path", "nowhere.csv"], ["--speed", "9"], ["--speed", "nan"],
                                   ["--path", "square", "--duration", "1"]])
 def test_bad_options_are_one_line(tmp_path, args):
-    res = run_script("path", *args, "--out", str(tmp_path / "run"), timeout=120)
+    run = run_script if args == ["--path", "nowhere.csv"] else run_in_process  # (one in a child, the others here)
+    res = run("path", *args, "--out", str(tmp_path / "run"))
     assert res.returncode == 2, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(lines) <= 3 and "Traceback" not in res.stderr and "error" in res.stderr
@@ -40,7 +41,7 @@ def test_short_path_with_a_corner(tmp_path):
     wp = tmp_path / "corner.csv"
     wp.write_text("0,0\n1,0\n1,0.5\n")
     out = tmp_path / "run"
-    summary = run_example("path", out, "--path", str(wp))
+    summary = run_example("path", out, "--path", str(wp), "--no-plot")
     assert json.loads((out / "summary.json").read_text())["cross_track_max_m"] == summary["cross_track_max_m"]
     assert not summary["fell"] and summary["finished"]
     assert summary["cross_track_max_m"] < 0.15

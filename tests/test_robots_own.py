@@ -109,7 +109,7 @@ def check_quiet(summary, duration):
 
 
 def test_spec_file_robot_stands_mujoco(tmp_path):
-    check_quiet(run_stand(tmp_path, "--robot", go2_toml(tmp_path), "--duration", "1"), 1.0)
+    check_quiet(run_stand(tmp_path, "--robot", go2_toml(tmp_path), "--duration", "1", "--no-plot"), 1.0)
 
 
 def test_bolt_stand_refused_with_one_line():
@@ -130,8 +130,10 @@ def test_bad_spec_file_refused_with_one_line(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("robot,backend", [("g1", "mujoco"), ("g1", "pybullet"), ("go2", "mujoco"),
                                            ("go2", "pybullet")])
-def test_robot_stands_5s(tmp_path, robot, backend):
-    check_quiet(run_stand(tmp_path, "--robot", robot, "--backend", backend, "--duration", "5"), 5.0)
+def test_robot_stands_5s(shared_run, robot, backend):
+    """(The G1 on MuJoCo is the run tests/test_stand.py checks too: one run, tests/conftest.py.)"""
+    _, summary, _ = shared_run("stand", "--robot", robot, "--backend", backend, "--duration", "5", "--no-plot")
+    check_quiet(summary, 5.0)
 
 
 def test_from_mjcf_reads_back_a_generated_model():

@@ -4,7 +4,7 @@ import json
 import os
 
 import pytest
-from example_runs import run_script
+from example_runs import run_in_process, run_script
 
 from harness import sweeps
 from harness.results import finished_summary
@@ -18,7 +18,7 @@ def sweep_main(args: list[str]) -> dict:
     with open(os.path.join(out, "summary.json")) as fh:
         return json.load(fh)
 
-SHORT = ["--plants", "3", "--controllers", "hlip", "adaptive-state", "--duration", "2.2", "--no-progress"]
+SHORT = ["--plants", "3", "--controllers", "hlip", "adaptive-state", "--duration", "2.2", "--no-progress", "--no-plot"]
 
 
 def groups_without_paths(report):
@@ -30,10 +30,19 @@ def read_report(out):
         return json.load(fh)
 
 
-def test_short_sweep_on_the_local_pool_resumes_and_reports(tmp_path):
-    out = str(tmp_path / "pool")
+@pytest.fixture(scope="module")
+def pool_sweep(tmp_path_factory):
+    """The SHORT sweep on the local pool, run once for this file: its folder, its summary and
+    its report as written (both tests below read it; the first one then resumes it)."""
+    out = str(tmp_path_factory.mktemp("sweep") / "pool")
     summary = sweep_main([*SHORT, "--jobs", "2", "--out", out])
-    rep = read_report(out)
+    return out, summary, read_report(out)
+
+
+@pytest.mark.slow
+def test_short_sweep_on_the_local_pool_resumes_and_reports(pool_sweep):
+    out, summary, rep = pool_sweep
+    rep = json.loads(json.dumps(rep))  # (a copy: the fixture's stays as the sweep wrote it)
     assert rep["runs_done"] == rep["runs_planned"] == 6
     groups = {(g["controller"], g["scenario"]): g for g in rep["groups"]}
     assert set(groups) == {("hlip", "e1"), ("adaptive-state", "e1")}
@@ -68,20 +77,21 @@ def test_short_sweep_on_the_local_pool_resumes_and_reports(tmp_path):
 
 
 @pytest.mark.slow
-def test_pool_and_ray_give_the_same_groups(tmp_path):
+def test_pool_and_ray_give_the_same_groups(tmp_path, pool_sweep):
+    """(The pool's sweep is the one of the test above: the report it wrote, before its resume.)"""
     pytest.importorskip("ray")
-    pool, ray = str(tmp_path / "pool"), str(tmp_path / "ray")
-    sweep_main([*SHORT, "--jobs", "2", "--out", pool])
+    ray = str(tmp_path / "ray")
     sweep_main([*SHORT, "--jobs", "2", "--ray", "--out", ray])
-    a, b = read_report(pool), read_report(ray)
+    a, b = pool_sweep[2], read_report(ray)
     assert a["executor"] == "local-pool:2" and b["executor"] == "ray-local:2"
     assert a["groups"] == b["groups"]
 
 
 def test_bad_sweep_arguments_are_refused(tmp_path):
-    for bad, msg in ((["--plants", "0"], "--plants"), (["--factors", "mass,wind"], "unknown factor"),
-                     (["--jobs", "0"], "--jobs"), (["--controllers", "pid"], "invalid choice")):
-        res = run_script("sweep", *bad, "--out", str(tmp_path / "x"))
+    for k, (bad, msg) in enumerate(((["--plants", "0"], "--plants"), (["--factors", "mass,wind"], "unknown factor"),
+                                    (["--jobs", "0"], "--jobs"), (["--controllers", "pid"], "invalid choice"))):
+        # (the first in a child process, the others in this one)
+        res = (run_script if k == 0 else run_in_process)("sweep", *bad, "--out", str(tmp_path / "x"))
         assert res.returncode == 2 and msg in res.stderr, (bad, res.stderr)
 
 

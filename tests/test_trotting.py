@@ -54,7 +54,7 @@ def test_bad_trotting_options_name_the_value():
 def test_go2_trots_forward_mujoco(tmp_path):
     """The issue's check, shortened (about 25 s): stand 1 s, then 0.5 m/s for 5 s."""
     summary = run_example("walk", tmp_path / "run", "--robot", "go2", "--controller", "adaptive-state",
-                          "--profile", "0:0:1,0.5:0:5")
+                          "--profile", "0:0:1,0.5:0:5", "--no-plot")
     assert not summary["fell"] and summary["qp_failures"] == 0
     pl = summary["plateaus"][-1]
     assert pl["measured"] is not None, summary["plateaus"]

@@ -4,7 +4,7 @@ robots.simple_biped (no copied model files), its gait derived from the model
 Bolt's walk. The walks run examples/walk.py as a child process, real engines and QP."""
 
 import pytest
-from example_runs import run_example, run_script
+from example_runs import run_example, run_in_process, run_script
 
 from robots import simple_biped
 from robots.spec import SpecError
@@ -56,7 +56,8 @@ def test_what_walking_needs_is_a_one_line_error(tmp_path, biped, old, new, messa
     path = edited(tmp_path, biped, old, new)
     with pytest.raises(SpecError, match=message.replace("[", r"\[").replace("]", r"\]")):
         spec_gait(path)
-    res = run_script("walk", "--robot", path, "--out", str(tmp_path / "run"))
+    run = run_script if "rear" in new else run_in_process  # (the first case in a child, the others here)
+    res = run("walk", "--robot", path, "--out", str(tmp_path / "run"))
     err = res.stderr.strip().splitlines()
     assert res.returncode == 2 and len(err) == 1 and message in err[0], res.stderr[-2000:]
     assert not (tmp_path / "run").exists()
@@ -64,13 +65,14 @@ def test_what_walking_needs_is_a_one_line_error(tmp_path, biped, old, new, messa
 
 @pytest.mark.slow
 def test_simple_biped_walks_from_its_spec(tmp_path, biped):
-    s = run_example("walk", tmp_path / "run", "--robot", biped, "--profile", "0:0:2,0.2:0:4")
+    s = run_example("walk", tmp_path / "run", "--robot", biped, "--profile", "0:0:2,0.2:0:4", "--no-plot")
     assert not s["fell"] and s["qp_failures"] == 0 and s["steps"] > 20
     assert max(abs(e) for e in s["plateaus"][-1]["error"]) < 0.1
 
 
 @pytest.mark.slow
 def test_bolt_walks_forward(tmp_path):
-    s = run_example("walk", tmp_path / "run", "--robot", "bolt", "--profile", "0:0:2,0.2:0:4", "--seed", "3")
+    s = run_example("walk", tmp_path / "run", "--robot", "bolt", "--profile", "0:0:2,0.2:0:4", "--seed", "3",
+                    "--no-plot")
     assert not s["fell"] and s["qp_failures"] == 0
     assert max(abs(e) for e in s["plateaus"][-1]["error"]) < 0.1

@@ -278,6 +278,7 @@ def test_wbc_stands_on_the_user_plant(cassie, sim):
     sim.reset()
 
 
+@pytest.mark.slow
 def test_walk_example_runs_on_the_user_plant(files, tmp_path):
     """`examples/walk.py --plant FILE --plant-map MAP`: the controller walks the user's plant."""
     import json
@@ -286,7 +287,8 @@ def test_walk_example_runs_on_the_user_plant(files, tmp_path):
 
     xml, toml = files
     out = tmp_path / "walk"
-    summary = run_example("walk", out, "--plant", xml, "--plant-map", toml, "--profile", "0.3:0:3", "--duration", "3.5")
+    summary = run_example("walk", out, "--plant", xml, "--plant-map", toml, "--profile", "0.3:0:3", "--duration", "3.5",
+                          "--no-plot")
     assert summary["plant_file"] == xml and summary["status"] in ("completed", "fell")
     assert not summary["fell"] and summary["steps"] >= 5
     with open(out / "summary.json") as fh:

@@ -230,7 +230,7 @@ def test_walk_on_the_independent_plant(independent, tmp_path):
     xml, toml, _ = independent
     out = tmp_path / "walk"
     res = run_example("examples/walk.py", "--plant", xml, "--plant-map", toml, "--controller", "adaptive-state",
-                      "--duration", "4", "--out", str(out))
+                      "--duration", "4", "--no-plot", "--out", str(out))
     assert res.returncode == 0, res.stderr[-2000:]
     assert "left open" not in res.stderr
     summary = json.loads((out / "summary.json").read_text())

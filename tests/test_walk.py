@@ -20,8 +20,11 @@ def plateau_error(summary, k=-1):
     return np.abs(pl["error"])
 
 
+@pytest.mark.slow
 def test_short_walk_tracks_velocity_mujoco(tmp_path):
     summary = run(tmp_path, "--controller", "adaptive-state", "--profile", "0.5:0:10")
+    # the walk's own figure (the runs below take --no-plot: nobody looks at theirs)
+    assert "plot_error" not in summary and (tmp_path / "run" / "plot.png").stat().st_size > 20_000
     assert not summary["fell"]
     assert summary["steps"] > 30
     err = plateau_error(summary)
@@ -37,7 +40,8 @@ def test_short_walk_tracks_velocity_mujoco(tmp_path):
 
 @pytest.mark.slow
 def test_short_walk_pybullet(tmp_path):
-    summary = run(tmp_path, "--backend", "pybullet", "--controller", "adaptive-state", "--profile", "0.5:0:8")
+    summary = run(tmp_path, "--backend", "pybullet", "--controller", "adaptive-state", "--profile", "0.5:0:8",
+                  "--no-plot")
     assert not summary["fell"]
     err = plateau_error(summary)
     assert err[0] < 0.1 and err[1] < 0.1, summary["plateaus"]
@@ -47,7 +51,8 @@ def test_short_walk_pybullet(tmp_path):
 @pytest.mark.parametrize("backend", ["mujoco", "pybullet"])
 def test_lateral_gait(tmp_path, backend):
     """The lateral E1 gait (T = 0.4 s, z0 = 0.65 m) walks sideways at 0.2 m/s."""
-    summary = run(tmp_path, "--preset", "lateral", "--backend", backend, "--profile", "0:0:2,0:0.2:8")
+    summary = run(tmp_path, "--preset", "lateral", "--backend", backend, "--profile", "0:0:2,0:0.2:8",
+                  "--no-plot")
     assert not summary["fell"]
     assert summary["t_ssp"] == 0.4 and summary["z0"] == 0.65
     err = plateau_error(summary)

@@ -106,6 +106,7 @@ def _walk(controller: str, command, duration: float, drag=(0.0, 0.0), backend: s
     return np.array(ts), np.unwrap(yaws), walker, np.array(qs)
 
 
+@pytest.mark.slow
 def test_turn_in_place_90_degrees():
     """0.5 rad/s for pi/2 / 0.5 s, then stop: the heading ends within 10 degrees of 90."""
     t_turn = (np.pi / 2) / 0.5

@@ -12,7 +12,7 @@ import os
 import numpy as np
 import pytest
 
-from example_runs import run_example, run_script
+from example_runs import run_example, run_in_process, run_script
 from wbc import WholeBodyController
 from wbc.relaxation import QPDiagnostics, RelaxationSettings, binding_rows, relaxed_problem, velocity_names
 from wbc.solvers import ProxQPSolver, SolverSettings
@@ -253,8 +253,8 @@ def test_stand_with_1_percent_torque_limits_is_relaxed_never_failed(tmp_path):
 
 
 def test_stand_refuses_a_bad_torque_limit_scale():
-    for bad in ("0", "-1", "1.5", "nan", "x"):
-        res = run_script("stand", "--torque-limit-scale", bad)
+    for bad in ("0", "-1", "1.5", "nan", "x"):  # (the first in a child process, the others in this one)
+        res = (run_script if bad == "0" else run_in_process)("stand", "--torque-limit-scale", bad)
         assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, (bad, res.stderr)
         assert "--torque-limit-scale" in res.stderr
 
