@@ -8,6 +8,7 @@ line on the real stderr, exit status 2, no traceback)."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import io
 import json
@@ -74,9 +75,13 @@ def refusal(name: str, *args: str) -> tuple[object, str]:
     import warnings
 
     err = io.StringIO()
+    root = logging.getLogger()
+    # the logging set-up of this process, restored after the call: a script's setup_logging
+    # (harness.cli) adds its rate limit to every handler, which would then hold back the
+    # records of later tests (caplog)
+    saved = (root.level, list(root.handlers), {h: list(h.filters) for h in root.handlers})
     handler = logging.StreamHandler(err)
     handler.setLevel(logging.WARNING)
-    root = logging.getLogger()
     root.addHandler(handler)
     code: object = None
     try:
@@ -91,7 +96,15 @@ def refusal(name: str, *args: str) -> tuple[object, str]:
                 code = "exception"
                 err.write(traceback.format_exc())
     finally:
-        root.removeHandler(handler)
+        level, handlers, filters = saved
+        for h in root.handlers:
+            for f in h.filters:
+                if f not in filters.get(h, []) and callable(getattr(f, "flush", None)):
+                    atexit.unregister(f.flush)  # (its count of held-back records, logged at exit)
+        for h, fs in filters.items():
+            h.filters[:] = fs
+        root.handlers[:] = handlers
+        root.setLevel(level)
     for w in caught:  # (Python shows these on a child's stderr; deprecations only in __main__)
         if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning)):
             err.write(f"{w.category.__name__}: {w.message}\n")

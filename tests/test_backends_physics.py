@@ -60,8 +60,9 @@ def heavy():
     return robots.load("cassie", payload_mass=10.0)
 
 
-@pytest.fixture(scope="module", params=ENGINES)
+@pytest.fixture(scope="module", params=["mujoco", pytest.param("pybullet", marks=pytest.mark.slow)])
 def engine(request):
+    """(PyBullet's drops take about 5 s each here: slow; MuJoCo's about 1 s.)"""
     return request.param
 
 

@@ -128,12 +128,14 @@ def test_bad_spec_file_refused_with_one_line(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("robot,backend", [("g1", "mujoco"), ("g1", "pybullet"), ("go2", "mujoco"),
-                                           ("go2", "pybullet")])
-def test_robot_stands_5s(shared_run, robot, backend):
-    """(The G1 on MuJoCo is the run tests/test_stand.py checks too: one run, tests/conftest.py.)"""
-    _, summary, _ = shared_run("stand", "--robot", robot, "--backend", backend, "--duration", "5", "--no-plot")
-    check_quiet(summary, 5.0)
+@pytest.mark.parametrize("robot,backend,duration", [("g1", "mujoco", "5"), ("g1", "pybullet", "2"),
+                                                    ("go2", "mujoco", "5"), ("go2", "pybullet", "5")])
+def test_robot_stands(shared_run, robot, backend, duration):
+    """(The G1 on MuJoCo is the run tests/test_stand.py checks too: one run, tests/conftest.py.)
+    The G1 in PyBullet (0.2x real time here) stands 2 s: on 5-s runs its height error reaches
+    its maximum, 0.018 mm, by 0.75 s and stays there, the tilt's (0.0001 deg) at the start."""
+    _, summary, _ = shared_run("stand", "--robot", robot, "--backend", backend, "--duration", duration, "--no-plot")
+    check_quiet(summary, float(duration))
 
 
 def test_from_mjcf_reads_back_a_generated_model():
