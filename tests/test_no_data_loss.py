@@ -437,6 +437,9 @@ def test_a_sweep_stopped_by_two_ctrl_c_reports_its_running_run(tmp_path):
     while not (log.is_file() and "running" in log.read_text()):
         assert time.monotonic() < deadline and proc.poll() is None, proc.stderr.read() if proc.poll() else "timeout"
         time.sleep(0.2)
+    # a few hundred ticks (the note comes before the first tick: a SIGINT landing on that tick
+    # left ticks 0 once in a full run under load, 2026-12-25)
+    time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
