@@ -11,9 +11,14 @@ Engine facts used here (PyBullet 3.2.7):
   backend applies, by TORQUE_CONTROL, motor torque + spring ``-K (q - q_ref)`` + joint
   damping ``-D qdot`` (PyBullet's own joint damping and link damping are set to 0).
 * Armature (reflected rotor inertia, MuJoCo's ``armature``) has no PyBullet counterpart.
-  With ``armature="rotors"`` (default) each motor gets a counter-rotating pair of rotor
-  links geared to its joint by ``JOINT_GEAR`` constraints, which adds exactly the armature to
-  the joint's inertia (see :mod:`backends._rotors`); ``armature="none"`` leaves it out.
+  With ``armature="rotors"`` (default) each motor gets a rotor disc on a separate fixed-base
+  body (the rotor bank, no collision shapes) geared to its joint by a ``JOINT_GEAR``
+  constraint, which adds exactly the armature to the joint's inertia and nothing else;
+  ``armature="pairs"`` puts a counter-rotating pair of rotor links on the robot itself instead
+  (the same to 4e-4 kg m^2, about three times the cost of a step; see :mod:`backends._rotors`);
+  ``armature="none"`` leaves it out.
+* Joints the robot leaves unlimited (bounded at +-pi in its URDF for Pinocchio only) are loaded
+  without limits: Bullet solves two limit rows per limited joint at every step.
 * No self-collision (a randomized plant may turn on leg-leg collisions); floor is a static
   plane tilted by the slope.
 * :meth:`reset` restores a snapshot of the empty simulation (``restoreState``) before
@@ -33,13 +38,13 @@ import robots
 from robots.mjcf import limb_of
 from robots.spatial import cross3, matrix_to_quat, quat_mul_xyzw, quat_to_matrix
 
-from ._rotors import Rotor, urdf_with_rotors
+from ._rotors import Rotor, rotor_bank_urdf, urdf_with_rotors
 from .base import Backend, FloorContact, SimConfig
 
 log = logging.getLogger(__name__)
 
 #: Ways of handling the model's armature (see the module docstring).
-ARMATURE_MODES = ("rotors", "none")
+ARMATURE_MODES = ("rotors", "pairs", "none")
 #: Force limit of the rotor gear constraints (N m, on the rotor side).
 GEAR_MAX_FORCE = 1.0e4
 #: Bullet clamps every generalised velocity at 100 by default; rotors spin ``gear`` times
@@ -58,6 +63,7 @@ class PybulletBackend(Backend):
         body: the robot's body id.
         floor: the floor's body id.
         loop_constraints: user-constraint ids, one per ``robot.loops``.
+        bank: the rotor bank's body id (``armature="rotors"``), else None.
     """
 
     name = "pybullet"
@@ -69,13 +75,21 @@ class PybulletBackend(Backend):
             raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations}")
         super().__init__(robot, config)
         self.armature = armature
-        urdf_path = robot.urdf_path
-        self.rotors: list[Rotor] = []
+        self.bank: int | None = None
+        drives = [] if armature == "none" else [
+            (a.joint, a.gear, j.armature) for a in robot.description.actuators
+            for j in robot.description.joints if j.name == a.joint]
+        # joints the robot leaves unlimited (+-pi in the URDF only for Pinocchio): no limit rows
+        unlimited = tuple(j.name for b in robot.description.bodies if (j := b.joint) is not None
+                          and j.kind == "revolute" and j.lower is None and j.upper is None)
+        out_dir = os.path.join(robots.cache_root(), "backends")
+        urdf_path, self.rotors = urdf_with_rotors(robot.urdf_path, drives if armature == "pairs" else [], out_dir,
+                                                  unlimited)
+        self._bank_urdf = None
         if armature == "rotors":
-            drives = [(a.joint, a.gear, j.armature) for a in robot.description.actuators
-                      for j in robot.description.joints if j.name == a.joint]
-            urdf_path, self.rotors = urdf_with_rotors(robot.urdf_path, drives,
-                                                      os.path.join(robots.cache_root(), "backends"))
+            self._bank_urdf, self.rotors = rotor_bank_urdf(robot.name, drives, out_dir)
+        self._js_key: tuple[int, int] | None = None  # (resets, sim steps) of the joint states in _js
+        self._js: tuple[np.ndarray, np.ndarray] | None = None
         self.client = pb.connect(pb.DIRECT)
         try:
             self._build(robot, config, urdf_path, int(solver_iterations))
@@ -156,7 +170,7 @@ class PybulletBackend(Backend):
             if j.name in pos:
                 k = pos[j.name]
                 self._stiffness[k], self._spring_ref[k], self._damping[k] = j.stiffness, j.spring_ref, j.damping
-        self.armature_ignored = {} if self.armature == "rotors" else {
+        self.armature_ignored = {} if self.armature != "none" else {
             j.name: j.armature for j in robot.description.joints if j.armature}
         if self.armature_ignored:
             log.info("pybullet without armature: ignoring %s", self.armature_ignored)
@@ -166,13 +180,20 @@ class PybulletBackend(Backend):
         friction = {joint_of[j.name]: j.frictionloss for j in robot.description.joints if j.name in joint_of}
         pb.setJointMotorControlArray(body, moving, pb.VELOCITY_CONTROL, targetVelocities=[0.0] * len(moving),
                                      forces=[float(friction.get(i, 0.0)) for i in moving], physicsClientId=cid)
-        # rotors: qdot_rotor = ratio * qdot_joint (Bullet's gear row is qdot_a + gearRatio * qdot_b = 0)
-        self._rotor_joints = [joint_of[r.joint] for r in self.rotors]
+        # rotors: qdot_rotor = ratio * qdot_joint (Bullet's gear row is qdot_a + gearRatio * qdot_b = 0),
+        # on the robot itself (pairs) or on the rotor bank
+        rotor_body, rotor_joint_of = body, joint_of
+        if self._bank_urdf is not None:
+            rotor_body = self.bank = self._load_bank()
+            rotor_joint_of = {pb.getJointInfo(rotor_body, i, physicsClientId=cid)[1].decode(): i
+                              for i in range(pb.getNumJoints(rotor_body, physicsClientId=cid))}
+        self._rotor_body = rotor_body
+        self._rotor_joints = [rotor_joint_of[r.joint] for r in self.rotors]
         self._rotor_driven = np.array([pos[r.driven] for r in self.rotors], dtype=int)
         self._rotor_ratio = np.array([r.ratio for r in self.rotors])
         self.gear_constraints = []
-        for r in self.rotors:
-            c = pb.createConstraint(body, link_of[r.link], body, link_of[self.robot.description.body_of_joint(r.driven).name],
+        for r, j in zip(self.rotors, self._rotor_joints):  # (a link's index is its joint's)
+            c = pb.createConstraint(rotor_body, j, body, link_of[self.robot.description.body_of_joint(r.driven).name],
                                     pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=cid)
             pb.changeConstraint(c, gearRatio=-r.ratio, maxForce=GEAR_MAX_FORCE, physicsClientId=cid)
             self.gear_constraints.append(c)
@@ -221,6 +242,20 @@ class PybulletBackend(Backend):
                  "%d solver iterations", robot.name, len(names), config.sim_dt, self._substeps, config.slope,
                  config.slope_axis, config.fixed_base, solver_iterations)
 
+    def _load_bank(self) -> int:
+        """The rotor bank (fixed base, no collision shapes, no damping, motors off); its body id."""
+        cid = self.client
+        bank = pb.loadURDF(self._bank_urdf, useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+        n = pb.getNumJoints(bank, physicsClientId=cid)
+        for i in range(-1, n):
+            pb.changeDynamics(bank, i, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            if i >= 0:
+                pb.changeDynamics(bank, i, jointDamping=0.0, physicsClientId=cid)
+        pb.setJointMotorControlArray(bank, list(range(n)), pb.VELOCITY_CONTROL, targetVelocities=[0.0] * n,
+                                     forces=[0.0] * n, physicsClientId=cid)
+        pb.changeDynamics(bank, -1, maxJointVelocity=MAX_COORDINATE_VELOCITY, physicsClientId=cid)
+        return bank
+
     # ------------------------------------------------------------------ frames
     def _urdf_to_inertial(self, link: int, p: np.ndarray) -> np.ndarray:
         """A point (3,) in the URDF frame of ``link`` -> in its PyBullet (inertial) frame."""
@@ -231,6 +266,7 @@ class PybulletBackend(Backend):
     # ------------------------------------------------------------------ hooks
     def _engine_reset(self, q: np.ndarray, v: np.ndarray) -> None:
         cid, body = self.client, self.body
+        self._js_key = None
         pb.restoreState(self._snapshot, physicsClientId=cid)
         rot = quat_to_matrix(q[3:7])
         com_offset = rot @ self._base_ipos                     # pelvis origin -> pelvis COM, world
@@ -246,12 +282,20 @@ class PybulletBackend(Backend):
         for k, j in enumerate(self._rotor_joints):
             d = self._rotor_driven[k]
             g = self._rotor_ratio[k]
-            pb.resetJointState(body, j, float(g * qj[d]), float(g * vj[d]), physicsClientId=cid)
+            pb.resetJointState(self._rotor_body, j, float(g * qj[d]), float(g * vj[d]), physicsClientId=cid)
         self._quat_ref = q[3:7].copy()
 
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
-        st = pb.getJointStates(self.body, self._pb_joints, physicsClientId=self.client)
-        return np.array([s[0] for s in st]), np.array([s[1] for s in st])
+        """(positions, rates) of the robot joints (PyBullet order), read once per physics step:
+        the read of a tick's state and the next tick's first substep share one ``getJointStates``
+        (read-only arrays)."""
+        key = (self._n_resets, self._n_sim_steps)
+        if self._js_key != key:
+            st = pb.getJointStates(self.body, self._pb_joints, physicsClientId=self.client)
+            qj, vj = np.array([s[0] for s in st]), np.array([s[1] for s in st])
+            qj.flags.writeable = vj.flags.writeable = False
+            self._js, self._js_key = (qj, vj), key
+        return self._js
 
     def _engine_substep(self, tau: np.ndarray, force: np.ndarray) -> None:
         cid, body = self.client, self.body

@@ -31,7 +31,8 @@ KD = np.array([10.0, 10.0, 15.0, 15.0, 2.0] * 2)
 
 CONFIGS = (
     ("mujoco", {}),
-    ("pybullet", {}),                       # armature as rotor pairs (default)
+    ("pybullet", {}),                       # armature as a fixed rotor bank (default)
+    ("pybullet", {"armature": "pairs"}),    # armature as rotor pairs on the robot: about 2x the bank's step
     ("pybullet", {"armature": "none"}),     # no armature: faster, 35 mrad off MuJoCo in 0.1 s
 )
 

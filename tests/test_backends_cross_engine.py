@@ -7,8 +7,10 @@ Measured with mujoco 4.0.1 / pybullet 3.2.7, sim_dt 0.5 ms (``pytest -s`` prints
   It is MuJoCo's soft loop closure (solref 0.002 s, from the MJCF): sim_dt 0.1 ms alone
   changes nothing (1.18 mrad), solref 0.001 s gives 0.69 mrad, solref 0.0005 s at 0.1 ms 0.17.
 * the same run with PyBullet's armature left out (``armature="none"``): 35 mrad, so the
-  rotor pairs standing in for MuJoCo's armature are what makes the engines agree; MuJoCo
-  with armature zeroed vs PyBullet without rotors agree to 1.2 mrad.
+  rotors standing in for MuJoCo's armature are what makes the engines agree; MuJoCo
+  with armature zeroed vs PyBullet without rotors agree to 1.2 mrad. The default rotors (a
+  fixed rotor bank) and the rotor pairs on the robot (``armature="pairs"``) agree to 0.23 mrad; floating in the air, the bank is 1.09 mrad (joints)
+  and 0.14e-3 (quaternion) off MuJoCo, the pairs 1.08 mrad and 0.08e-3.
 * start with the springs deflected (random loop-closed configuration), zero torque: the heel
   springs ring against the achilles loop, and MuJoCo's soft loop (solref 0.002 s) lets them
   ring differently: up to 20 mrad on the spring joints, 15 mrad on the others (MuJoCo solref
@@ -102,6 +104,25 @@ def test_armature_matters_and_rotors_reproduce_it(cassie, hanging, hanging_q):
           f"both without armature {worst(cassie, both_none)}")
     assert none.max() >= 10 * rotors.max()
     assert both_none.max() <= 3e-3
+
+
+def test_rotor_bank_is_the_rotor_pairs_without_their_links(cassie, hanging, hanging_q):
+    """The default rotors sit on a fixed rotor bank (one disc a motor, geared across the two bodies):
+    the robot keeps its own links, and the joints move as with the rotor pairs on the robot."""
+    import pybullet as pb
+
+    bank, none = hanging["pybullet"], hanging["pybullet-none"]
+    assert bank.armature == "rotors" and bank.bank is not None
+    n_robot = pb.getNumJoints(none.body, physicsClientId=none.client)
+    assert pb.getNumJoints(bank.body, physicsClientId=bank.client) == n_robot
+    assert pb.getNumJoints(bank.bank, physicsClientId=bank.client) == len(bank.rotors) == cassie.nu
+    assert len(bank.gear_constraints) == cassie.nu
+    assert not pb.getCollisionShapeData(bank.bank, -1, physicsClientId=bank.client)
+    with backends.make("pybullet", cassie, fixed_base=True, armature="pairs") as pairs:
+        assert pb.getNumJoints(pairs.body, physicsClientId=pairs.client) == n_robot + 2 * cassie.nu
+        err = joint_error(run(pairs, cassie, hanging_q), run(bank, cassie, hanging_q))
+    print(f"rotor bank vs rotor pairs, hanging: {worst(cassie, err)}")
+    assert err.max() <= 5e-4
 
 
 def test_deflected_springs_ring_alike(cassie, hanging):
