@@ -331,7 +331,7 @@ def chosen_plot(args: argparse.Namespace, plot):
         return plot
 
     def no_plot(series, path):
-        from .results import NoPlot
+        from .plots import NoPlot
 
         raise NoPlot("--no-plot")
 

@@ -17,6 +17,11 @@ import numpy as np
 from .metrics import foot_placement_velocity
 
 
+class NoPlot(RuntimeError):
+    """Raised by a plot function that has nothing to draw: plot.png is the placeholder saying
+    why (``summary["plot_error"]``, :func:`harness.results.finish`), and no error is logged."""
+
+
 def walk_title(robot: str, controller: str, backend: str, *, payload: float = 0.0, drag: str | None = None,
                push: str | None = None, slope: float = 0.0, velocity_bias: float = 0.0, leg_scale: float = 1.0,
                plant_label: str | None = None, plant_file: str | None = None) -> str:

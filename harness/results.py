@@ -30,6 +30,7 @@ import numpy as np
 from . import signals
 from .cli import refuse
 from .engine_log import route_engine_warnings  # noqa: F401  (part of this module's API)
+from .plots import NoPlot  # noqa: F401  (part of this module's API)
 from .files import discard, jsonable, temporary_path, write_json, write_npz  # noqa: F401  (part of this module's API)
 
 try:
@@ -363,11 +364,6 @@ def _rounded(value):
     if isinstance(value, dict):
         return {k: _rounded(v) for k, v in value.items()}
     return value
-
-
-class NoPlot(RuntimeError):
-    """Raised by a plot function that has nothing to draw: plot.png is the placeholder saying
-    why (``summary["plot_error"]``), and no error is logged."""
 
 
 def finish(out: str, summary: dict, series: TimeSeries, plot: Callable[[dict[str, np.ndarray], str], None]) -> dict:
