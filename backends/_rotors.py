@@ -89,6 +89,12 @@ def _add_rotor(root: ET.Element, rotor: Rotor, inertia: np.ndarray, axis: np.nda
     ET.SubElement(rj, "dynamics", damping="0", friction="0")
 
 
+def _disc_inertia(axis: np.ndarray, inertia_axis: float) -> np.ndarray:
+    """(3, 3) inertia of a thin disc about its centre: ``inertia_axis`` about the unit ``axis``
+    (3,), half of it about every diameter."""
+    return inertia_axis * np.outer(axis, axis) + 0.5 * inertia_axis * (np.eye(3) - np.outer(axis, axis))
+
+
 def urdf_with_rotors(urdf_path: str, drives: list[tuple[str, float, float]], out_dir: str,
                      unlimited: tuple[str, ...] = ()) -> tuple[str, list[Rotor]]:
     """Copy of a URDF for PyBullet, with a counter-rotating rotor pair per ``(joint, gear, armature)``
@@ -127,7 +133,7 @@ def urdf_with_rotors(urdf_path: str, drives: list[tuple[str, float, float]], out
         xyz = origin.get("xyz", "0 0 0") if origin is not None else "0 0 0"
         rpy = origin.get("rpy", "0 0 0") if origin is not None else "0 0 0"
         inertia_axis = armature / (2.0 * gear**2)
-        inertia = inertia_axis * np.outer(axis, axis) + 0.5 * inertia_axis * (np.eye(3) - np.outer(axis, axis))
+        inertia = _disc_inertia(axis, inertia_axis)
         for suffix, ratio in (("a", float(gear)), ("b", -float(gear))):
             rotor = Rotor(name, f"{name}-rotor-{suffix}", f"{name}-rotor-{suffix}-link", je.find("parent").get("link"),
                           ratio, float(inertia_axis))
@@ -159,7 +165,7 @@ def rotor_bank_urdf(robot_name: str, drives: list[tuple[str, float, float]], out
         if gear <= 0:
             raise ValueError(f"joint {name!r}: gear must be > 0, got {gear}")
         inertia_axis = armature / gear**2
-        inertia = inertia_axis * np.outer(axis, axis) + 0.5 * inertia_axis * (np.eye(3) - np.outer(axis, axis))
+        inertia = _disc_inertia(axis, inertia_axis)
         rotor = Rotor(name, f"{name}-rotor", f"{name}-rotor-link", BANK_ROOT, float(gear), float(inertia_axis))
         _add_rotor(root, rotor, inertia, axis, "0 0 0", "0 0 0")
         rotors.append(rotor)

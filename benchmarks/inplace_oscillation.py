@@ -25,11 +25,7 @@ import sys
 
 import numpy as np
 
-
-def yaw_deg(q: np.ndarray) -> np.ndarray:
-    """(N,) unwrapped yaw (deg) of the base quaternions (x, y, z, w) in ``q[:, 3:7]`` (N, nq)."""
-    x, y, z, w = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-    return np.degrees(np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))))
+from robots.spatial import base_yaw
 
 
 def oscillation(run: str, window: tuple[float, float]) -> dict:
@@ -40,7 +36,7 @@ def oscillation(run: str, window: tuple[float, float]) -> dict:
     lo, hi = window
     steps = (step_t > lo) & (step_t < hi)
     ticks = (t > lo) & (t < hi)
-    yaw = yaw_deg(q)
+    yaw = np.degrees(np.unwrap(base_yaw(q)))  # (N,) deg
     yaw_pre = yaw[np.clip(np.searchsorted(t, step_t[steps]), 0, len(t) - 1)]
     out = {"run": os.path.basename(os.path.normpath(run)),
            "sag_v_std": float(xs[steps, 1].std()) if steps.sum() > 1 else math.nan,
