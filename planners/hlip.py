@@ -77,16 +77,22 @@ class HLIPModel:
         c, s = math.cosh(lam * dt), math.sinh(lam * dt)
         return np.array([[c, s / lam], [lam * s, c]])
 
-    def predict_pre_impact(self, x: np.ndarray, t: float, t_impact: float | None = None) -> np.ndarray:
+    def predict_pre_impact(self, x: np.ndarray, t: float, t_impact: float | None = None,
+                           pivot_shift: float = 0.0) -> np.ndarray:
         """Pre-impact state predicted from the state ``x (2,)`` at time ``t`` into the SSP.
 
         ``x^- = exp(A_S (t_impact - t)) x(t)`` with ``t_impact`` the expected impact time
-        (default ``t_ssp``); for ``t >= t_impact`` (late impact) returns ``x``.
+        (default ``t_ssp``); for ``t >= t_impact`` (late impact) returns ``x``. With
+        ``pivot_shift`` ``d`` (m), the flow about a pivot moved by ``-d``: ``p'' = lam^2 (p +
+        d)``, the LIP under a steady horizontal force ``F = m g d / z0`` (see
+        :meth:`planners.SteppingController.pivot_shift`): ``x^- = exp(A_S dt) (x + [d, 0]) -
+        [d, 0]``.
         """
         x = check.array(x, (2,), "x")
         t = check.finite(t, "t")
         t_impact = self.t_ssp if t_impact is None else check.positive(t_impact, "t_impact")
-        return self.ssp_transition(max(t_impact - t, 0.0)) @ x
+        d = np.array([check.finite(pivot_shift, "pivot_shift"), 0.0])
+        return self.ssp_transition(max(t_impact - t, 0.0)) @ (x + d) - d
 
     # --- closed forms -------------------------------------------------------------------
     @property

@@ -197,6 +197,8 @@ class SteppingController(ABC):
         self._version = 0
         self._plan_cache: Optional[tuple[float, int, list[LegPlan]]] = None
         self._prev: Optional[tuple[np.ndarray, float, float, int]] = None
+        self._pivot_shift = 0.0
+        self._shift_fits = [0.0] * self._n_slots  # the latest fit of each stance's model
         self.last_prediction_error: Optional[np.ndarray] = None
         self.last_target: Optional[np.ndarray] = None
         self.last_step: Optional[float] = None
@@ -281,6 +283,7 @@ class SteppingController(ABC):
                     self.last_prediction_error = z - self._models[prev_slot].theta(self.with_output).T @ phi
         self._prev = (x_pre, u_cmd, y, slot)
         self._touchdowns += 1
+        self._update_pivot_shift()
 
     # --- safeguards: trust, trips ------------------------------------------------------
     #: weight of the newest step in the recent prediction errors of the trust test
@@ -319,6 +322,39 @@ class SteppingController(ABC):
     def model(self, stance: Stance | str = Stance.LEFT) -> S2SModel:
         """Current model used from ``stance`` (A, B, C and D, E, F)."""
         return self._models[self._slot(self._stance(stance))]
+
+    def pivot_shift(self) -> float:
+        """Pivot shift ``delta`` (m) of the step being walked: the learned model's correction
+        to H-LIP, as a moved pivot (0 for H-LIP and before the first touchdown).
+
+        A steady horizontal force ``F`` on the LIP is a pivot moved by ``delta = F z0 / (m
+        g)`` (see :mod:`planners.safeguards`; a COM the model misplaces does the same): the
+        flow over a stance is ``x(t) = Phi(t) (x + [delta, 0]) - [delta, 0]`` and the S2S map
+        gains ``(A_H - I) [delta, 0]^T``. For the step that began at the last touchdown
+        (regressor ``phi = [x_pre, u, 1]``, the model of the stance that ended), ``delta`` is
+        the least-squares fit of the learned model's prediction less H-LIP's, ``(Theta -
+        Theta_H)^T phi``, by that direction: the pre-impact state predicted about the moved
+        pivot (:meth:`planners.HLIPModel.predict_pre_impact` with ``pivot_shift``) is then
+        the learned model's at the step's end. It is a fit at the operating point rather
+        than of ``C`` alone, since stepping in place does not excite ``A``, ``B`` and ``C``
+        apart. P2: the mean of the latest fits of both stances' models, since a force moves
+        both pivots alike, while what differs between the legs is the P2 orbit's own
+        asymmetry (on the nominal Cassie the two legs' fits alternate by +-0.05-0.10 m about
+        zero; taken one by one they moved the planned foothold within each step and doubled
+        the landing error). Updated at each touchdown.
+        """
+        return self._pivot_shift
+
+    def _update_pivot_shift(self) -> None:
+        if not self.adaptive or self._prev is None:
+            return
+        x_prev, u_prev, _, slot = self._prev
+        phi = np.array([x_prev[0], x_prev[1], u_prev, 1.0])
+        nominal = self.config.hlip.model
+        r = (self._models[slot].theta()[:, :2] - nominal.theta()[:, :2]).T @ phi
+        d0, d1 = nominal.A[0, 0] - 1.0, nominal.A[1, 0]
+        self._shift_fits[slot] = (d0 * r[0] + d1 * r[1]) / (d0 * d0 + d1 * d1)
+        self._pivot_shift = float(sum(self._shift_fits) / self._n_slots)
 
     def gain(self, stance: Stance | str = Stance.LEFT) -> np.ndarray:
         """Current feedback gain ``K (2,)`` for ``stance``."""
@@ -639,6 +675,10 @@ class Stepping3D:
         ax, ay = (None, None) if u_actual is None else _pair(u_actual, "u_actual")
         self.sagittal.on_impact(x_sagittal, ux, ax, stance, learn)
         self.lateral.on_impact(x_lateral, uy, ay, stance, learn)
+
+    def pivot_shifts(self) -> tuple[float, float]:
+        """``(delta_x, delta_y)`` (m): :meth:`SteppingController.pivot_shift` of both axes."""
+        return self.sagittal._pivot_shift, self.lateral._pivot_shift
 
     def reset(self) -> None:
         self.sagittal.reset()

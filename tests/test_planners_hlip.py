@@ -158,6 +158,25 @@ def test_predict_pre_impact_matches_integration():
     np.testing.assert_allclose(hlip.predict_pre_impact(x_plus, 0.0), hlip.ssp_transition(hlip.t_ssp) @ x_plus)
 
 
+def test_predict_pre_impact_about_a_shifted_pivot_matches_the_forced_lip():
+    """A steady force F on the LIP (p'' = lam^2 p + F / m) is the flow about a pivot moved by
+    d = F z0 / (m g): the prediction with ``pivot_shift=d`` is the forced LIP's, the plain one is not."""
+    hlip = HLIPModel(0.75, 0.3)
+    lam2 = hlip.g / hlip.z0
+    mass, force = 33.3, 50.0
+    d = force / (mass * lam2)
+    assert d == pytest.approx(force * hlip.z0 / (mass * hlip.g))
+    x = np.array([0.12, -0.3])
+    for t in (0.0, 0.1, 0.25):
+        forced = rk4(lambda s: np.array([s[1], lam2 * s[0] + force / mass]), x, hlip.t_ssp - t, 2000)
+        np.testing.assert_allclose(hlip.predict_pre_impact(x, t, pivot_shift=d), forced, atol=1e-10)
+        if t < 0.25:
+            assert abs(hlip.predict_pre_impact(x, t)[1] - forced[1]) > 0.05
+    np.testing.assert_allclose(hlip.predict_pre_impact(x, 0.35, pivot_shift=d), x, atol=1e-15)  # late impact: now
+    with pytest.raises(ValueError, match="pivot_shift"):
+        hlip.predict_pre_impact(x, 0.0, pivot_shift=float("nan"))
+
+
 def test_step_limits():
     limits = StepLimits()
     assert limits.clip_sagittal(1.4) == 1.0 and limits.clip_sagittal(-3) == -1.0 and limits.clip_sagittal(0.2) == 0.2

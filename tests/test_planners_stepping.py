@@ -179,3 +179,48 @@ def test_horizon_plan_keeps_the_limits_and_the_crossover_row():
     assert u_free > u + 0.01 and -0.6 <= u_free <= -0.06 + 1e-9
     with pytest.raises(ValueError, match="steps must be an integer in \\[2, 6\\], got 1"):
         HorizonPlanner(hlip, 1)
+
+
+@pytest.mark.parametrize("name", ["adaptive-state", "adaptive-output"])
+@pytest.mark.parametrize("orbit", ["P1", "P2"])
+def test_pivot_shift_is_the_force_the_offset_learned(name, orbit):
+    """On a plant that is H-LIP under a steady force (a pivot moved by d: C = (A_H - I) [d, 0]),
+    the pivot shift of each step approaches d (each stance of P2, whose in-place steps do not
+    identify A, B and C apart); H-LIP's is 0."""
+    d = 0.115  # 50 N on 33.3 kg at z0 = 0.75 m
+    truth = S2SModel(SAG.A, SAG.B, (SAG.A - np.eye(2)) @ np.array([d, 0.0]))
+    ctrl = make_stepping_controller(name, SteppingConfig(SAG, orbit=orbit))
+    assert ctrl.pivot_shift() == 0.0
+    x, stance = ctrl.target(0.0, "left").copy(), Stance.LEFT
+    for _ in range(300):
+        u = ctrl.step_size(x, stance)
+        ctrl.on_impact(x, u, stance=stance)
+        x, stance = truth.next_state(x, u), stance.other
+    shifts = []
+    for _ in range(2):  # a step from each stance (P2: each leg's model)
+        u = ctrl.step_size(x, stance)
+        ctrl.on_impact(x, u, stance=stance)
+        shifts.append(ctrl.pivot_shift())
+        x, stance = truth.next_state(x, u), stance.other
+    assert shifts == pytest.approx([d, d], abs=0.005)
+    hlip = make_stepping_controller("hlip", SteppingConfig(SAG, orbit=orbit))
+    hlip.on_impact(x, 0.1, stance="left")
+    hlip.on_impact(x, -0.1, stance="right")
+    assert hlip.pivot_shift() == 0.0
+
+
+def test_p2_pivot_shift_is_what_both_legs_share():
+    """P2 with leg-dependent truths whose offsets are pivot shifts of +0.08 and -0.04 m: the
+    shift of every step is their mean, 0.02 m (a force moves both pivots alike; the rest is the
+    orbit's leg asymmetry, which the per-leg models keep)."""
+    truths = {Stance.LEFT: S2SModel(SAG.A, SAG.B, (SAG.A - np.eye(2)) @ np.array([0.08, 0.0])),
+              Stance.RIGHT: S2SModel(SAG.A, SAG.B, (SAG.A - np.eye(2)) @ np.array([-0.04, 0.0]))}
+    ctrl = make_stepping_controller("adaptive-state", SteppingConfig(SAG, orbit="P2"))
+    x, stance = ctrl.target(0.0, "left").copy(), Stance.LEFT
+    shifts = []
+    for _ in range(400):
+        u = ctrl.step_size(x, stance)
+        ctrl.on_impact(x, u, stance=stance)
+        shifts.append(ctrl.pivot_shift())
+        x, stance = truths[stance].next_state(x, u), stance.other
+    assert shifts[-2:] == pytest.approx([0.02, 0.02], abs=0.005)

@@ -82,12 +82,12 @@ def test_turned_swing_foot_never_crosses_the_stance_foot(cassie, stance, turn):
     assert walker.geometry.clear_stance_foot(sign * 0.3, stance, turn) == sign * 0.3  # wide steps unchanged
 
 
-def _walk(controller: str, command, duration: float, drag=(0.0, 0.0), backend: str = "mujoco"):
+def _walk(controller: str, command, duration: float, drag=(0.0, 0.0), backend: str = "mujoco", **config):
     """Closed loop (harness.episode): ``command(t)`` -> (v_x, v_y, omega_z); returns times, base
     yaw (unwrapped), the walker and the joint trajectory."""
     plant = robots.load("cassie")
     sim = backends.make(backend, plant)
-    walker = WalkingController(robots.load("cassie"), WalkingConfig(controller=controller))
+    walker = WalkingController(robots.load("cassie"), WalkingConfig(controller=controller, **config))
     sim.reset(walker.equilibrium_configuration(plant.q_stand))
     force = None
     if any(drag):
@@ -129,3 +129,22 @@ def test_forward_drag_does_not_pin_the_hip_yaw():
     iq = [model.joints[model.getJointId(j)].idx_q for j, _ in walker.wbc.leg_yaw_joints.values()]
     assert np.abs(q[:, iq]).max() < 0.3
     assert np.degrees(np.abs(yaw).max()) < 10.0
+
+
+@pytest.mark.slow
+def test_sideways_drag_lands_where_planned_with_the_learned_pivot_shift():
+    """50 N sideways (E5), stepping in place: the pre-impact state is predicted about the pivot
+    the learned model stands for (``predict_with_offset``), so the planned foothold holds still
+    through the swing and the foot lands where the step was planned.
+
+    Predicted about the stance pivot (H-LIP's flow), the target moved 24 cm within a step, the
+    feet landed 4 cm from the planned step and adaptive-state drifted 0.13 m/s (deadbeat gain;
+    with LQR it fell at 8.6 s); with the shift: 1.7 cm and 0.025 m/s over steps 80-100."""
+    t, _, walker, _ = _walk("adaptive-state", lambda t: (0.0, 0.0), 14.0, drag=(0.0, 50.0))
+    late = [s for s in walker.steps if s.t > 9.0]
+    assert len(late) > 12
+    miss = np.median([abs(s.u_actual[1] - s.u_cmd[1]) for s in late])
+    assert miss < 0.025
+    d = 50.0 * 0.75 / (walker.robot.total_mass * 9.81)  # the force's pivot shift, 0.115 m
+    assert walker.stepping.lateral.pivot_shift() == pytest.approx(d, rel=0.4)
+    assert walker.stepping.sagittal.pivot_shift() == pytest.approx(0.0, abs=0.03)

@@ -66,6 +66,11 @@ class WalkingConfig:
     # Horizon of the pre-impact prediction: "nominal" (T, as in the paper) or "measured"
     # (the average single-support duration of the last steps; see ImpactTimeEstimator).
     impact_time: str = "measured"
+    # Adaptive controllers: predict the pre-impact state about the pivot the learned S2S offset
+    # stands for (planners.SteppingController.pivot_shift: a steady force or a misplaced COM
+    # is a pivot shift), not about the stance pivot as H-LIP does. False: the paper's H-LIP
+    # prediction for every controller.
+    predict_with_offset: bool = True
     # Bias (heading frame, m/s) added to the COM velocity of the S2S state: the paper's
     # "biased estimation" experiment (E4) adds +0.4 m/s forward to what the stepping sees.
     s2s_velocity_bias: tuple[float, float] = (0.0, 0.0)
