@@ -106,7 +106,7 @@ except ImportError:  # (a baseline taken from a worktree of an older commit)
     code_version = open_batch = None
 from harness.cli import CONTROLLERS  # noqa: E402
 from harness.experiments import experiment_runs, run_metrics  # noqa: E402
-from harness.quality import QUALITY_KEYS, quality_median  # noqa: E402
+from harness.quality import BY_JOINT_KEY, QUALITY_KEYS, quality_median  # noqa: E402
 from harness.results import FINAL_STATUSES, read_summary, write_json  # noqa: E402
 from harness.sweeps import worst_plateau_error  # noqa: E402
 
@@ -423,8 +423,9 @@ def badness(metric: str, value: float) -> float:
     return abs(value - 1.0) if metric == "touchdown_ratio_median" else abs(value)
 
 
-#: quality figures compared (the COM height mean is a level, its error against z0 is compared)
-COMPARED_QUALITY = tuple(k for k in QUALITY_KEYS if k != "com_height_mean_m")
+#: quality figures compared (the COM height mean is a level, its error against z0 is compared; the
+#: per-motor saturation table is summed up by its largest share)
+COMPARED_QUALITY = tuple(k for k in QUALITY_KEYS if k not in ("com_height_mean_m", BY_JOINT_KEY))
 
 
 def row_figures(row: dict) -> dict[str, float | None]:

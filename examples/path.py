@@ -152,7 +152,7 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
     from harness.falls import walking_falls
     from harness.metrics import heading_summary, mean_step_duration
     from harness.files import write_json
-    from harness.quality import qp_report, quality_from_series
+    from harness.quality import frame_rotations, qp_report, quality_from_series
     from walking import WalkingController
 
     route_engine_warnings()  # (MuJoCo's warnings to the log: no MUJOCO_LOG.TXT in the working folder)
@@ -219,7 +219,10 @@ def follow(args, out: str, head: dict, cfg, command, draw, user_plant: dict, fal
                                                 "estimator_update_time": estimation_loop.update_timing(sim)}),
         **heading_summary(steps, episode.last.telemetry.base_heading_cmd if episode.last else 0.0),
         "quality": quality_from_series(series.arrays(), z0=cfg.z0, t_ssp=cfg.t_ssp, qp_failures=report["qp_failures"],
-                                       torque_limit=nominal.torque_limit),
+                                       torque_limit=nominal.torque_limit,
+                                       joint_names=list(nominal.actuated_joints),
+                                       torso_rotation=(frame_rotations(nominal, series.arrays()["q"], cfg.torso_frame)
+                                                       if cfg.torso_frame and series.rows("t") else None)),
     }
     if command.path is not None and series.rows("t"):
         summary["waypoints"] = command.path.points.tolist()

@@ -118,7 +118,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
     from harness.metrics import foothold_drift, heading_summary, mean_step_duration, plateau_velocities
     from harness.plots import walk_plot, walk_title
     from harness.files import write_json
-    from harness.quality import qp_report, quality_from_series
+    from harness.quality import frame_rotations, qp_report, quality_from_series
     from walking import make_walking_controller
 
     route_engine_warnings()  # (MuJoCo's warnings to the log: no MUJOCO_LOG.TXT in the working folder)
@@ -201,7 +201,10 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
         **heading_summary(steps, episode.last.telemetry.base_heading_cmd if episode.last else 0.0),
         # how well the whole-body layer held the gait (t >= 3 s, the plant's own COM and pelvis)
         "quality": quality_from_series(series.arrays(), z0=cfg.z0, t_ssp=cfg.t_ssp, qp_failures=report["qp_failures"],
-                                       torque_limit=nominal.torque_limit),
+                                       torque_limit=nominal.torque_limit,
+                                       joint_names=list(nominal.actuated_joints),
+                                       torso_rotation=(frame_rotations(nominal, series.arrays()["q"], cfg.torso_frame)
+                                                       if cfg.torso_frame and series.rows("t") else None)),
     }
     title = walk_title(args.robot, args.controller, args.backend, payload=args.payload, drag=args.drag,
                        push=args.push, slope=args.slope, velocity_bias=args.velocity_bias, leg_scale=args.leg_scale,

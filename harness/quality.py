@@ -27,6 +27,12 @@ key                                     meaning
 ``touchdown_ratio_median``              median step duration (touchdown to touchdown) / T
 ``touchdown_ratio_iqr``                 its interquartile range
 ``torque_saturation_share``             share of ticks with any motor within 0.1 % of its limit
+``torque_saturation_max_joint_share``   the largest share of ticks one motor spends there
+``torque_saturation_by_joint``          motor (joint name) -> its share of ticks there (a table)
+``torso_roll_max_deg``                  largest |roll| of the torso frame (heading frame), deg: the
+                                        gait's ``torso_frame`` (the base's when it names none)
+``torso_pitch_max_deg``                 largest |pitch| of the torso frame, deg
+``torso_pitch_rms_deg``                 its RMS, deg
 ``stance_slip_p95_m``                   95th percentile over stance phases of the largest horizontal
                                         displacement of the stance sole from where it landed, m
 ``qp_failures``                         QP solves that failed (whole run)
@@ -42,7 +48,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from robots.spatial import base_roll_pitch
+from robots.spatial import base_roll_pitch, rotations_roll_pitch
 
 #: the keys of :func:`walking_quality`'s result, in order
 QUALITY_KEYS = (
@@ -51,7 +57,11 @@ QUALITY_KEYS = (
     "swing_tracking_rms_m", "landing_error_median_m", "landing_error_p95_m",
     "touchdown_ratio_median", "touchdown_ratio_iqr", "torque_saturation_share", "stance_slip_p95_m",
     "qp_failures", "qp_failures_per_1000_ticks",
+    "torque_saturation_max_joint_share", "torso_roll_max_deg", "torso_pitch_max_deg", "torso_pitch_rms_deg",
+    "torque_saturation_by_joint",
 )
+#: the key whose value is a table (motor -> share), not a number
+BY_JOINT_KEY = "torque_saturation_by_joint"
 #: time (s) from which a walking run's quality is measured
 T_FROM = 3.0
 #: a motor within this fraction of its limit counts as saturated
@@ -100,7 +110,8 @@ def walking_quality(*, t: np.ndarray, com: np.ndarray, q: np.ndarray, stance: np
                     swing_foot: np.ndarray, swing_ref: np.ndarray, target_foothold: np.ndarray,
                     step_t: np.ndarray, step_foothold: np.ndarray, tau: np.ndarray | None,
                     torque_limit: np.ndarray | None, z0: float, t_ssp: float, qp_failures: int,
-                    t_from: float = T_FROM) -> dict[str, float | int | None]:
+                    t_from: float = T_FROM, joint_names: list[str] | None = None,
+                    torso_rotation: np.ndarray | None = None) -> dict[str, float | int | None]:
     """The quality figures of a walking run (see the module docstring for each key).
 
     Args:
@@ -116,6 +127,10 @@ def walking_quality(*, t: np.ndarray, com: np.ndarray, q: np.ndarray, stance: np
         z0: commanded COM height above the stance sole, m; t_ssp: step duration T, s.
         qp_failures: failed QP solves over the run.
         t_from: start of the measured window, s.
+        joint_names: (nu,) the motors' joint names (the keys of ``torque_saturation_by_joint``;
+            default ``motor_0``, ``motor_1``...).
+        torso_rotation: (n, 3, 3) world rotation of the torso frame at each tick (None: the
+            torso figures are the base's).
     """
     t = np.asarray(t, float)
     win = t >= t_from
@@ -135,6 +150,11 @@ def walking_quality(*, t: np.ndarray, com: np.ndarray, q: np.ndarray, stance: np
     roll, pitch = np.degrees(roll), np.degrees(pitch)
     out["pelvis_roll_max_deg"], out["pelvis_roll_rms_deg"] = _max_abs(roll), _rms(roll)
     out["pelvis_pitch_max_deg"], out["pelvis_pitch_rms_deg"] = _max_abs(pitch), _rms(pitch)
+    if torso_rotation is not None:
+        roll, pitch = rotations_roll_pitch(np.asarray(torso_rotation, float)[win])
+        roll, pitch = np.degrees(roll), np.degrees(pitch)
+    out["torso_roll_max_deg"] = _max_abs(roll)
+    out["torso_pitch_max_deg"], out["torso_pitch_rms_deg"] = _max_abs(pitch), _rms(pitch)
     out["swing_tracking_rms_m"] = _rms(np.linalg.norm(np.asarray(swing_foot)[win] - np.asarray(swing_ref)[win], axis=1))
     step_t = np.asarray(step_t, float).reshape(-1)
     steps = step_t >= t_from
@@ -148,7 +168,14 @@ def walking_quality(*, t: np.ndarray, com: np.ndarray, q: np.ndarray, stance: np
         out["touchdown_ratio_median"], out["touchdown_ratio_iqr"] = float(q50), float(q75 - q25)
     if tau is not None and torque_limit is not None and len(tau):
         limit = np.asarray(torque_limit, float) * (1.0 - SATURATION_TOLERANCE)
-        out["torque_saturation_share"] = float(np.mean(np.any(np.abs(np.asarray(tau)[win]) >= limit, axis=1)))
+        saturated = np.abs(np.asarray(tau)[win]) >= limit
+        out["torque_saturation_share"] = float(np.mean(np.any(saturated, axis=1)))
+        shares = np.mean(saturated, axis=0)
+        names = list(joint_names) if joint_names is not None else [f"motor_{k}" for k in range(len(shares))]
+        if len(names) != len(shares):
+            raise ValueError(f"joint_names: {len(names)} names for {len(shares)} motors")
+        out["torque_saturation_max_joint_share"] = float(np.max(shares)) if shares.size else None
+        out[BY_JOINT_KEY] = {n: float(x) for n, x in zip(names, shares)}
     slips = stance_slips(np.asarray(stance)[win], np.asarray(stance_sole, float)[win])
     # the first phase of the window started before it: its slip is measured from the window's start
     out["stance_slip_p95_m"] = _percentile(slips, 95)
@@ -156,7 +183,8 @@ def walking_quality(*, t: np.ndarray, com: np.ndarray, q: np.ndarray, stance: np
 
 
 def quality_from_series(series: Mapping[str, np.ndarray], *, z0: float, t_ssp: float, qp_failures: int,
-                        torque_limit: np.ndarray | None = None, t_from: float = T_FROM) -> dict:
+                        torque_limit: np.ndarray | None = None, t_from: float = T_FROM,
+                        joint_names: list[str] | None = None, torso_rotation: np.ndarray | None = None) -> dict:
     """:func:`walking_quality` of a walking run's recorded columns.
 
     Columns read: ``t``, ``plant_com`` (the engine's COM; ``com``, the controller's estimate,
@@ -174,7 +202,26 @@ def quality_from_series(series: Mapping[str, np.ndarray], *, z0: float, t_ssp: f
         stance=series["stance"], stance_sole=series["stance_sole"], swing_foot=series["swing_foot"],
         swing_ref=series["swing_ref"], target_foothold=series["target_foothold"],
         step_t=series.get("step_t", np.zeros(0)), step_foothold=series.get("step_foothold", np.zeros((0, 3))),
-        tau=series.get("tau"), torque_limit=torque_limit, z0=z0, t_ssp=t_ssp, qp_failures=qp_failures, t_from=t_from)
+        tau=series.get("tau"), torque_limit=torque_limit, z0=z0, t_ssp=t_ssp, qp_failures=qp_failures, t_from=t_from,
+        joint_names=joint_names, torso_rotation=torso_rotation)
+
+
+def frame_rotations(robot, q: np.ndarray, frame: str) -> np.ndarray:
+    """(n, 3, 3) world rotation of ``frame`` of ``robot`` (a :class:`robots.RobotModel`) at each
+    configuration of ``q (n, nq)`` (a walk's recorded ``q``: the torso figures of the quality)."""
+    import pinocchio as pin
+
+    model = robot.model
+    if not model.existFrame(frame):
+        raise ValueError(f"torso frame: no frame {frame!r} in the {robot.name} model")
+    fid = model.getFrameId(frame)
+    data = model.createData()
+    q = np.asarray(q, float).reshape(-1, model.nq)
+    out = np.empty((len(q), 3, 3))
+    for i, qi in enumerate(q):
+        pin.forwardKinematics(model, data, qi)
+        out[i] = pin.updateFramePlacement(model, data, fid).rotation
+    return out
 
 
 def quality_median(qualities: list[Mapping | None]) -> dict[str, float | None]:
@@ -182,6 +229,11 @@ def quality_median(qualities: list[Mapping | None]) -> dict[str, float | None]:
     None there, left out; None where no run has it): a batch group's ``quality_median``."""
     out: dict[str, float | None] = {}
     for key in QUALITY_KEYS:
+        if key == BY_JOINT_KEY:  # per motor, the median over the runs that report it
+            tables = [q[key] for q in qualities if q and isinstance(q.get(key), Mapping)]
+            names = list(dict.fromkeys(n for tab in tables for n in tab))
+            out[key] = {n: float(np.median([tab[n] for tab in tables if n in tab])) for n in names} if tables else None
+            continue
         values = [float(q[key]) for q in qualities if q and q.get(key) is not None]
         out[key] = float(np.median(values)) if values else None
     return out

@@ -104,6 +104,16 @@ def base_roll_pitch(q: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | flo
     return roll, pitch
 
 
+def rotations_roll_pitch(rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll and pitch (rad, (n,) each) of rotations ``rot (n, 3, 3)`` in the convention of
+    :func:`matrix_to_rpy` (``R = Rz(yaw) Ry(pitch) Rx(roll)``): the tilt about the heading frame's
+    x and y axes, as :func:`base_roll_pitch` gives it for a base quaternion."""
+    rot = np.asarray(rot, float).reshape(-1, 3, 3)
+    roll = np.arctan2(rot[:, 2, 1], rot[:, 2, 2])
+    pitch = np.arctan2(-rot[:, 2, 0], np.hypot(rot[:, 0, 0], rot[:, 1, 0]))
+    return roll, pitch
+
+
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(3, 3) rotation of a unit quaternion ``[x y z w]`` (4,) (Pinocchio's order)."""
     # a float64 array as Python floats: the same IEEE products and sums as on numpy scalars, cheaper

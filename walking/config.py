@@ -111,6 +111,21 @@ class WalkingConfig:
     # Safeguards of the adaptive laws (planners.Safeguards; Safeguards.off(): the paper's laws).
     safeguards: planners.Safeguards = field(default_factory=planners.Safeguards)
     wbc: WbcConfig = field(default_factory=walking_wbc_config)
+    # Weight of the horizontal COM rows while stepping, whose reference is the LIP acceleration
+    # about the stance pivot, g / z0 (c - p), without feedback: it asks the QP to keep the centre
+    # of pressure of a flat stance foot at the pivot the S2S state is measured from (the H-LIP's
+    # point foot). 0: the rows off, the horizontal COM left to foot placement (a line or point
+    # foot has no centre of pressure to place). A trot's default is its own (TrottingConfig).
+    pivot_weight: float = 0.0
+    # Load transfer at a touchdown, s: for this long after it, the leg that stood the last step
+    # stays a contact of the QP with its normal force bounded by (1 - t / transfer_time) m g
+    # (lower bound 0) and its swing tasks off, so that the QP does not ask the new stance foot at
+    # once for ankle torques sized for the whole weight it does not carry yet. Inside the step's
+    # time (the clock and T are unchanged). 0: the stance switches at the touchdown (the paper).
+    transfer_time: float = 0.0
+    # The body the walking quality reports as the torso (harness.quality: torso roll and pitch);
+    # None: the base. Not a task: the QP's torso task, if any, is wbc.torso_frame.
+    torso_frame: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("z0", "t_ssp"):
@@ -140,6 +155,7 @@ class WalkingConfig:
             "max_step_phase": (1.0, True), "step_freeze_phase": (0.0, True), "yaw_limit_margin": (0.0, True),
             "stance_yaw_weight": (0.0, True), "swing_yaw_weight": (0.0, True),
             "settle_time": (0.0, True), "launch_time": (0.0, True), "z_neg": (None, True), "launch_offset": (None, True),
+            "pivot_weight": (0.0, True), "transfer_time": (0.0, True),
         }
         for name, (low, closed) in ranges.items():
             value = getattr(self, name)

@@ -212,6 +212,9 @@ class StepCycle:
         self._heading_rot: tuple = (None, None)  # (heading, its (2, 2) rotation) for the telemetry
         self._zero3 = np.zeros(3)
         self._zero3.flags.writeable = False
+        #: feet of the last stance leg while the load transfers to the new one (see WalkingConfig.transfer_time)
+        self._transfer: tuple[str, ...] = ()
+        self._weight = robot.total_mass * 9.81
         #: the ground's slope from the footholds (None: level ground assumed)
         self.ground_slope = GroundSlope(cfg.ground_slope) if cfg.ground_slope is not None else None
 
@@ -281,6 +284,7 @@ class StepCycle:
         rz = self.rz
         self.wbc.com.set_reference(rz @ (self._launch_from + h * delta), rz @ (dh * delta), rz @ (ddh * delta))
         self.wbc.base_orientation.set_reference(rz, np.zeros(3), np.zeros(3))
+        self.wbc.set_torso_reference(rz, np.zeros(3))
         return self.wbc.solve()
 
     def _start_step(self, t: float) -> None:
@@ -409,8 +413,40 @@ class StepCycle:
         self.heading = self.next_heading
         self.rz = rot_z(self.heading)
         self.enter("walk", self.clock.stance)
+        self._begin_transfer(ended)
         self._start_step(t)
         self._step_planned = False
+
+    def _begin_transfer(self, ended: Stance) -> None:
+        """Keep the feet of ``ended`` (the leg that stood the step) in contact while the load
+        transfers (``transfer_time`` > 0): lower force bound 0, upper bound the weight."""
+        self._end_transfer()
+        if not self.config.transfer_time > 0:
+            return
+        old = self.geometry.feet(ended.value)
+        new = self.geometry.feet(ended.other.value)
+        self._transfer = tuple(old)
+        self._transfer_bounds = {f: (self.wbc.contacts[f].f_min, self.wbc.contacts[f].f_max) for f in old}
+        for f in old:
+            self.wbc.contacts[f].f_min = 0.0
+            self.wbc.contacts[f].f_max = self._weight
+        self.wbc.set_stance(set(new) | set(old))
+
+    def _transfer_tick(self, t_step: float) -> None:
+        """The old stance feet's force bound ramped down over ``transfer_time``; released at its end."""
+        s = t_step / self.config.transfer_time
+        if s >= 1.0:
+            self._end_transfer()
+            self.wbc.set_stance(set(self.geometry.feet(self.clock.stance.value)))
+            return
+        for f in self._transfer:
+            self.wbc.contacts[f].f_max = (1.0 - s) * self._weight
+
+    def _end_transfer(self) -> None:
+        """Give the old stance feet their force bounds back (their contacts' activity is the caller's)."""
+        for f in self._transfer:
+            self.wbc.contacts[f].f_min, self.wbc.contacts[f].f_max = self._transfer_bounds[f]
+        self._transfer = ()
 
     def _tick(self, t: float, q: np.ndarray, v: np.ndarray, swing_contact_force: dict[str, float],
               v_des: tuple[float, float]) -> QPResult:
@@ -452,6 +488,8 @@ class StepCycle:
             x_sag, x_lat = self.s2s_state()
         stance = self.clock.stance
         t_step = t - self.clock.step_start
+        if self._transfer:
+            self._transfer_tick(t_step)
         tau_raw = t_step / cfg.t_ssp  # > 1 while a late touchdown is awaited
         tau = min(tau_raw, 1.0)
         # --- S2S: predicted pre-impact state and step
@@ -494,6 +532,7 @@ class StepCycle:
         if self._base_rot[0] != self.base_heading:  # (it turns only with a yaw-rate command)
             self._base_rot = (self.base_heading, rot_z(self.base_heading))
         self.wbc.base_orientation.set_reference(self._base_rot[1], np.array([0.0, 0.0, wz]), self._zero3)
+        self.wbc.set_torso_reference(self._base_rot[1], np.array([0.0, 0.0, wz]))
         # --- QP
         t1 = time.perf_counter()
         res = self.wbc.solve(q, v)

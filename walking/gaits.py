@@ -63,9 +63,11 @@ ROBOT_GAITS = {
     # holds the waist and arms (actuated joints 12-28) with weight 0.1, the legs 0.02 as before:
     # the torso above the waist is then held (at 0.02 everywhere it fell at 6.2 s; 0.05 and 0.1
     # walk the 12 s, 0.15 fell at 11.6 s, 0.3 at 11.9 s, 0.6 at 3.4 s; MuJoCo, adaptive-state).
-    "g1": Gait(t_ssp=0.4, z0=0.66, profile="0:0:10,0.4:0:10,0.8:0:10,0:0.3:10", fall_height=0.45,
-               config=dict(zero_stance_ankle_torque=False, step_width=0.24, z_max=0.1, launch_offset=0.04,
-                           hip_yaw_owns_yaw=False, wbc=dict(posture=(50.0, 10.0, (0.02,) * 12 + (0.1,) * 17)))),
+    "g1": Gait(t_ssp=0.3, z0=0.65, profile="0:0:4,0.2:0:6,0.4:0:8,0.6:0:8", fall_height=0.45,
+               config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.1, launch_offset=0.04,
+                           hip_yaw_owns_yaw=False, pivot_weight=100.0, transfer_time=0.03, torso_frame="torso_link",
+                           wbc=dict(posture=(50.0, 10.0, (0.02,) * 12 + (0.1,) * 17), torso_frame="torso_link",
+                                    swing_foot_orientation=(200.0, 28.0, (1.0, 1.0, 0.05)), cop_scale=0.6))),
     # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
     # feet: no ankle torque to zero (the nearest motor is the knee). Speeds scaled by leg length
     # (0.4 / 0.9 of Cassie's). Two points span no support area, so it cannot stand while
@@ -153,6 +155,15 @@ def wbc_config(gains: dict):
     from .config import walking_wbc_config
 
     base = walking_wbc_config()
+    gains = dict(gains)
+    held = gains.pop("held_joints", None)
+    if held is not None:  # joints held by a PD outside the QP: glob -> (kp, kd) (wbc.held)
+        base = dataclasses.replace(base, held_joints={str(k): tuple(v) for k, v in dict(held).items()})
+    for key in ("held_mode", "held_acceleration", "cop_scale"):
+        if key in gains:
+            base = dataclasses.replace(base, **{key: gains.pop(key)})
+    if "torso_frame" in gains:  # the body of the torso orientation task (its gains: "torso_orientation")
+        base = dataclasses.replace(base, torso_frame=gains.pop("torso_frame"))
     for name, value in gains.items():
         if not isinstance(getattr(base, name, None), Gains):
             raise ValueError(f"wbc.{name}: no such task gains in WbcConfig")

@@ -126,3 +126,34 @@ class JointLock(HolonomicConstraint):
 
     def compute_drift(self, cache):
         return np.zeros(self.dim)
+
+
+class JointServo(HolonomicConstraint):
+    """Joints whose accelerations are prescribed: ``vdot_j = -Kp (q_j - q_ref) - Kd v_j``.
+
+    A generic constraint row block (``J = S_j`` (k, nv), no drift) with a force ``lambda_j``
+    (k,) that enters the dynamics as ``S_j^T lambda_j``: whatever generalised force the model
+    needs to move the joints so. Unlike :class:`JointLock` the joints may be actuated (the
+    QP's own torque on them is then held at zero by the caller: ``lambda_j`` stands for it).
+    ``q_ref`` (k,) is read every tick (write into it).
+    """
+
+    def __init__(self, model: pin.Model, iq: Sequence[int], iv: Sequence[int], q_ref: np.ndarray,
+                 kp: float = 0.0, kd: float = 0.0, name: str = "joint-servo"):
+        super().__init__(name, kp, kd)
+        self.iq, self.iv = np.asarray(iq, dtype=int), np.asarray(iv, dtype=int)
+        self.dim = len(self.iv)
+        if self.dim == 0 or len(self.iq) != self.dim or np.shape(q_ref) != (self.dim,):
+            raise ValueError(f"joint servo {name!r}: iq, iv and q_ref must have one entry per joint")
+        self.q_ref = q_ref
+        self._jac = np.zeros((self.dim, model.nv))
+        self._jac[np.arange(self.dim), self.iv] = 1.0
+
+    def compute_error(self, cache):
+        return cache.q[self.iq] - self.q_ref
+
+    def compute_jacobian(self, cache):
+        return self._jac
+
+    def compute_drift(self, cache):
+        return np.zeros(self.dim)
