@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--gamma", type=positive_float, default=0.2, help="adaptation gain (Gamma = gamma I)")
     p.add_argument("--dead-zone", type=nonnegative_float, nargs=2, default=(0.0, 0.0), metavar=("P", "V"),
                    help="state-tracking dead zone on the prediction error (m, m/s)")
-    p.add_argument("--z-neg", type=finite_float, default=-0.01, help="end height of the swing foot Bezier, m (< 0: strike)")
+    p.add_argument("--z-neg", type=finite_float, default=None,
+                   help="end height of the swing foot Bezier, m (< 0: strike; default the gait's, -0.01 but for the G1)")
     p.add_argument("--gain", default="lqr", choices=("lqr", "deadbeat"), help="stepping feedback gain (default %(default)s)")
     p.add_argument("--impact-time", default="measured", choices=("measured", "nominal"),
                    help="horizon of the pre-impact prediction: measured step durations or T (default %(default)s)")
@@ -83,7 +84,8 @@ def main(argv: list[str] | None = None) -> dict:
         from walking.gaits import walking_config
 
         cfg = walking_config(args.robot, args.preset, t_ssp=t_ssp, z0=z0, controller=args.controller,
-                             gamma=args.gamma, dead_zone=tuple(args.dead_zone), z_neg=args.z_neg,
+                             gamma=args.gamma, dead_zone=tuple(args.dead_zone),
+                             **({} if args.z_neg is None else {"z_neg": args.z_neg}),
                              impact_time=args.impact_time, gain=args.gain,
                              safeguards=planners.Safeguards() if args.safeguards == "on" else planners.Safeguards.off(),
                              # on a slope the swing foot lands parallel to the stance foot (as in the paper)

@@ -38,7 +38,7 @@ import os
 import numpy as np
 
 from .description import RobotDescription
-from .spec import FootSpec, RobotSpec, StandSpec
+from .spec import FootSpec, GaitSpec, RobotSpec, StandSpec
 from .urdf_reader import UrdfModel, massless_frames, read_urdf
 
 SIDES = ("left", "right")
@@ -90,6 +90,36 @@ STAND_HEIGHT = 0.76
 STAND_FREE_JOINTS = ["left_ankle_pitch_joint", "right_ankle_pitch_joint"]
 #: Leg links scaled by ``leg_mass_scale``: everything from the hip pitch link down.
 LEG_SCALE_PATTERNS = ("*_hip_*_link", "*_knee_link", "*_ankle_*_link")
+
+
+#: How the G1 walks (walking.gaits builds its controller from this; README "Your robot" for the
+#: fields). Gait numbers as the paper's first author publishes them for the G1: COM height
+#: 0.65 m, step width 0.2 m, single support 0.3 s, no double support (the 30 ms load transfer
+#: is inside the step). The whole body is in the QP, with an orientation task on the 8.6 kg
+#: torso_link above the waist (roll, pitch 0, yaw the heading; gains and weight of the pelvis
+#: task) and the URDF's torque limits as bounds. Measured on MuJoCo, seed 1, adaptive-state,
+#: the profile below (plateau errors in place / 0.2 / 0.4 / 0.6 m/s, m/s):
+#:
+#: * 4951a4b (T 0.4 s, z0 0.66 m, step width 0.24 m): fell at 4.2 s;
+#: * these numbers, waist and arms left to the posture task: no fall, +0.062 / -0.006 /
+#:   -0.014 / -0.015, torso pitch max 7.5 deg; with the torso task: +0.053 / -0.007 / -0.008 /
+#:   -0.020, torso pitch max 0.43 deg (this gait);
+#: * waist and arms held by a PD outside the QP instead (:data:`HELD_JOINTS`, route (a) of
+#:   issue 37): fell at 10.0 s (their PD torques known to the QP) and 13.9 s (their
+#:   accelerations prescribed), swing foot dragged at 0.4 m/s;
+#: * flat-foot options, each left out once from this gait: see the commit that set them.
+GAIT = GaitSpec(T=0.3, z0=0.65, step_width=0.2, swing_height=0.1, profile="0:0:4,0.2:0:6,0.4:0:8,0.6:0:8",
+                fall_height=0.45, torso_frame="torso_link", pivot_weight=100.0, transfer_time=0.03, cop_scale=0.45)
+
+#: Waist and arms held by a stiff joint PD outside the QP (route (a) of issue 37, measured and
+#: not the default: see :data:`GAIT`): kp (N m/rad), kd (N m s/rad) as published for the G1
+#: (waist yaw / roll / pitch 1000 / 600 / 1000, arms 700, kd 15), but the wrists at 200 / 2:
+#: with kd 15 their 0.004-0.009 kg m^2 (armature included) give kd dt / I = 1.7-3.8 at the
+#: 1 ms control tick, beyond the discrete PD's stability, and they chattered at their limits
+#: on 70-99 % of the ticks (kd 2: 0.2-0.5).
+HELD_JOINTS = {"waist_yaw_joint": (1000.0, 15.0), "waist_roll_joint": (600.0, 15.0),
+               "waist_pitch_joint": (1000.0, 15.0), "*_wrist_*": (200.0, 2.0), "*_shoulder_*": (700.0, 15.0),
+               "*_elbow_joint": (700.0, 15.0)}
 
 
 def description_dir() -> str:

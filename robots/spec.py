@@ -40,6 +40,14 @@ key may be left out and is then derived from the model (``walking.gaits.spec_gai
     step_width = 0.2                    # lateral step of the gait's period-2 orbit, m
     step_limits = { sagittal_max = 0.3, lateral_min = 0.05, lateral_max = 0.4 }
 
+and what a humanoid's QP needs besides (all optional; see :class:`GaitSpec`)::
+
+    torso_frame = "torso_link"          # an orientation task on the torso (roll, pitch 0, yaw the heading)
+    pivot_weight = 100.0                # flat feet: the centre of pressure asked at the sole centre
+    transfer_time = 0.03                # s of load transfer to the new stance foot at a touchdown
+    cop_scale = 0.6                     # the centre of pressure kept inside 60 % of the sole
+    held_joints = { "waist_*" = [1000.0, 15.0] }   # joints held by a PD outside the QP: [kp, kd]
+
 Every check raises :class:`SpecError` (a ValueError) whose message starts with the bad field,
 e.g. ``feet[1].body: no link 'FR_FOT' in bolt.urdf``.
 """
@@ -139,6 +147,17 @@ class GaitSpec:
         profile: the default velocity plateaus, ``"vx:vy:seconds,..."``.
         fall_height: the base below this height above the floor has fallen, m.
         touchdown_force: normal force on the swing foot that ends a step, N.
+        torso_frame: a body above the base (a humanoid's torso) given an orientation task in the
+            QP (roll and pitch 0, yaw the heading; the walking quality reports its tilt).
+        pivot_weight: weight of the QP rows asking the LIP acceleration about the stance pivot
+            (the centre of pressure of a flat foot at the sole centre); 0 or None: none.
+        transfer_time: load transfer at a touchdown, s (the old stance foot a contact of the QP
+            whose force bound ramps to 0); 0 or None: none.
+        cop_scale: fraction of the sole's extent the QP may put the centre of pressure in.
+        held_joints: joint glob -> ``[kp, kd]``: joints held by a joint PD outside the QP
+            (:mod:`wbc.held`); empty: the QP drives every motor.
+        held_mode: how the QP sees the held joints: ``"torque"`` (their PD torques known) or
+            ``"acceleration"`` (their accelerations prescribed); default torque.
     """
 
     T: float | None = None
@@ -149,13 +168,34 @@ class GaitSpec:
     profile: str | None = None
     fall_height: float | None = None
     touchdown_force: float | None = None
+    torso_frame: str | None = None
+    pivot_weight: float | None = None
+    transfer_time: float | None = None
+    cop_scale: float | None = None
+    held_joints: dict[str, list[float]] = field(default_factory=dict)
+    held_mode: str | None = None
 
     def validate(self) -> None:
         """Check the values given; raise :class:`SpecError` naming the field (``gait.T``...)."""
-        for name in ("T", "z0", "step_width", "swing_height", "fall_height", "touchdown_force"):
+        for name in ("T", "z0", "step_width", "swing_height", "fall_height", "touchdown_force", "pivot_weight",
+                     "transfer_time", "cop_scale"):
             value = getattr(self, name)
             if value is not None:
-                _number(f"gait.{name}", value, low=0.0, strict=name != "touchdown_force")
+                _number(f"gait.{name}", value, low=0.0,
+                        strict=name not in ("touchdown_force", "pivot_weight", "transfer_time"))
+        if self.cop_scale is not None and self.cop_scale > 1.0:
+            raise SpecError(f"gait.cop_scale: must be in (0, 1], got {self.cop_scale!r}")
+        if self.torso_frame is not None:
+            _name("gait.torso_frame", self.torso_frame)
+        if not isinstance(self.held_joints, dict):
+            raise SpecError(f"gait.held_joints: expected a table joint glob -> [kp, kd], got {self.held_joints!r}")
+        for pat, gains in self.held_joints.items():
+            if not isinstance(gains, (list, tuple)) or len(gains) != 2:
+                raise SpecError(f"gait.held_joints.{pat}: expected [kp, kd], got {gains!r}")
+            for k, g in zip(("kp", "kd"), gains):
+                _number(f"gait.held_joints.{pat}.{k}", g, low=0.0)
+        if self.held_mode is not None and self.held_mode not in ("torque", "acceleration"):
+            raise SpecError(f"gait.held_mode: must be 'torque' or 'acceleration', got {self.held_mode!r}")
         if self.T is not None and not 0.1 <= self.T <= 1.0:
             raise SpecError(f"gait.T: must be in [0.1, 1] s, got {self.T!r}")
         if not isinstance(self.step_limits, StepLimitsSpec):

@@ -83,3 +83,36 @@ def test_slips_and_landing_errors():
     target = np.c_[t, t, t]
     np.testing.assert_allclose(landing_errors(t, target, np.array([2.0, 0.0]), np.array([[1.0, 2.0, 0.0], [9, 9, 9]])),
                                [1.0])
+
+
+def test_saturation_per_joint_and_torso_tilt():
+    s = _series()
+    n = len(s["t"])
+    out = walking_quality(**s, joint_names=["hip", "ankle"])
+    assert out["torque_saturation_by_joint"] == pytest.approx({"hip": 0.0, "ankle": 0.1}, abs=1e-3)
+    assert out["torque_saturation_max_joint_share"] == pytest.approx(0.1, abs=1e-3)
+    # without a torso frame the torso is the base
+    assert out["torso_pitch_max_deg"] == pytest.approx(out["pelvis_pitch_max_deg"])
+    # a torso pitched 4 deg forward and back at 1 Hz, rolled 1 deg, yawed as it likes
+    t = s["t"]
+    rot = np.array([rpy_to_matrix([np.radians(1.0), np.radians(4.0) * np.sin(2 * np.pi * ti), 0.7 * ti]) for ti in t])
+    out = walking_quality(**s, torso_rotation=rot)
+    assert out["torso_pitch_max_deg"] == pytest.approx(4.0, rel=1e-3)
+    assert out["torso_roll_max_deg"] == pytest.approx(1.0, rel=1e-3)
+    assert out["torso_pitch_rms_deg"] == pytest.approx(4.0 / np.sqrt(2), rel=1e-2)
+    assert out["torque_saturation_by_joint"] == {"motor_0": 0.0, "motor_1": pytest.approx(0.1, abs=1e-3)}
+    with pytest.raises(ValueError, match="joint_names: 3 names for 2 motors"):
+        walking_quality(**s, joint_names=["a", "b", "c"])
+    assert n == len(rot)
+
+
+def test_median_of_the_per_joint_shares():
+    from harness.quality import quality_median
+
+    runs = [{"torque_saturation_by_joint": {"a": 0.1, "b": 0.0}, "torso_pitch_max_deg": 2.0},
+            {"torque_saturation_by_joint": {"a": 0.3, "b": 0.2}, "torso_pitch_max_deg": 4.0},
+            {"torque_saturation_by_joint": {"a": 0.2}, "torso_pitch_max_deg": None}]
+    med = quality_median(runs)
+    assert med["torque_saturation_by_joint"] == pytest.approx({"a": 0.2, "b": 0.1})
+    assert med["torso_pitch_max_deg"] == pytest.approx(3.0)
+    assert set(med) == set(QUALITY_KEYS)

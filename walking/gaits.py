@@ -52,22 +52,17 @@ PRESETS = {
 #: each robot's own gait (Cassie's are the presets: this entry is its default, the sagittal one)
 ROBOT_GAITS = {
     "cassie": PRESETS["sagittal"],
-    # G1: COM 0.69 m standing; z0 = 0.66 keeps the knees bent at the longest step. T = 0.4 s:
-    # lambda T = sqrt(g / z0) T = 1.54 (Cassie 1.08), the 0.8 m/s plateau then asks 0.32 m steps
-    # of a 0.6 m leg. Flat feet: the stance ankle keeps its torque, bounded by the sole's CoP
-    # limits (FlatContact), so the S2S origin is the sole centre. Feet 0.24 m apart. The pelvis
-    # and swing-foot orientation tasks keep their yaw rows beside the hip-yaw outputs
-    # (hip_yaw_owns_yaw=False): with the handover the G1 fell at 3.2 s of --profile
-    # 0:0:4,0.4:0:8 (MuJoCo, adaptive-state), without it at 6.2 s; it falls either way (its
-    # waist roll and pitch motors, 35 N m, saturate on 20-80 % of the ticks). The posture task
-    # holds the waist and arms (actuated joints 12-28) with weight 0.1, the legs 0.02 as before:
-    # the torso above the waist is then held (at 0.02 everywhere it fell at 6.2 s; 0.05 and 0.1
-    # walk the 12 s, 0.15 fell at 11.6 s, 0.3 at 11.9 s, 0.6 at 3.4 s; MuJoCo, adaptive-state).
-    "g1": Gait(t_ssp=0.3, z0=0.65, profile="0:0:4,0.2:0:6,0.4:0:8,0.6:0:8", fall_height=0.45,
-               config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.1, launch_offset=0.04,
-                           hip_yaw_owns_yaw=False, pivot_weight=100.0, transfer_time=0.03, torso_frame="torso_link",
-                           wbc=dict(posture=(50.0, 10.0, (0.02,) * 12 + (0.1,) * 17), torso_frame="torso_link",
-                                    swing_foot_orientation=(200.0, 28.0, (1.0, 1.0, 0.05)), cop_scale=0.6))),
+    # G1: its gait is robots.g1.GAIT (see there for what was measured), with these fields:
+    # flat feet keep their ankle torque (bounded by the sole's CoP limits, FlatContact), so the
+    # S2S origin is the sole centre; the pelvis and swing-foot yaw rows stay beside the hip-yaw
+    # outputs (hip_yaw_owns_yaw=False: with the handover it fell at 3.2 s of --profile
+    # 0:0:4,0.4:0:8 on c2bd496); the posture task holds the waist and arms (actuated joints 12-28)
+    # with weight 0.1, the legs 0.02; the swing foot's roll is held like its pitch (weights
+    # 1, 1, 0.05; 0.05 on roll let a flat foot land on its edge: stance foot rolled 1-5 deg);
+    # the swing foot ends its Bezier at the floor (z_neg 0): a flat foot struck 1 cm into it
+    # (-0.01, Cassie's) drifted +0.053 m/s in place, at 0 +0.039 (MuJoCo, seed 1, 6 s; with
+    # cop_scale 0.45 as well: +0.017).
+    "g1": None,
     # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
     # feet: no ankle torque to zero (the nearest motor is the knee). Speeds scaled by leg length
     # (0.4 / 0.9 of Cassie's). Two points span no support area, so it cannot stand while
@@ -95,6 +90,42 @@ ROBOT_GAITS = {
                             touchdown_force=10.0, launch_time=0.5)),
 }
 
+
+
+
+def _g1_gait() -> Gait:
+    """The G1's :class:`Gait`: :data:`robots.g1.GAIT` with the fields of its ``ROBOT_GAITS`` comment."""
+    from robots import g1
+
+    spec = g1.GAIT
+    config, wbc = spec_options(spec)
+    wbc.update(posture=(50.0, 10.0, (0.02,) * 12 + (0.1,) * 17), swing_foot_orientation=(200.0, 28.0, (1.0, 1.0, 0.05)))
+    return Gait(t_ssp=spec.T, z0=spec.z0, profile=spec.profile, fall_height=spec.fall_height,
+                config=dict(zero_stance_ankle_torque=False, step_width=spec.step_width, z_max=spec.swing_height,
+                            z_neg=0.0, launch_offset=0.04, hip_yaw_owns_yaw=False, **config, wbc=wbc))
+
+
+def spec_options(given) -> tuple[dict, dict]:
+    """The :class:`walking.config.WalkingConfig` fields and the ``wbc`` entries (see :func:`wbc_config`)
+    of a :class:`robots.spec.GaitSpec`'s QP options (torso task, pivot weight, load transfer,
+    centre-of-pressure scale, held joints); options left out are left out."""
+    config: dict = {}
+    wbc: dict = {}
+    for name in ("pivot_weight", "transfer_time"):
+        if getattr(given, name) is not None:
+            config[name] = float(getattr(given, name))
+    if given.torso_frame is not None:
+        config["torso_frame"] = wbc["torso_frame"] = given.torso_frame
+    if given.cop_scale is not None:
+        wbc["cop_scale"] = float(given.cop_scale)
+    if given.held_joints:
+        wbc["held_joints"] = {str(k): (float(v[0]), float(v[1])) for k, v in given.held_joints.items()}
+    if given.held_mode is not None:
+        wbc["held_mode"] = given.held_mode
+    return config, wbc
+
+
+ROBOT_GAITS["g1"] = _g1_gait()
 
 #: the derived gaits of spec files, by (path, modification time): deriving loads the model
 _SPEC_GAITS: dict[tuple[str, int], Gait] = {}
@@ -190,6 +221,8 @@ def spec_gait(path: str) -> Gait:
     * ``swing_height`` 0.27 z0 (Bolt's 0.08 m, Cassie's 0.2 m); ``fall_height`` 0.55 b;
       ``touchdown_force`` 0.08 m g;
     * ``profile``: 4 s in place, 8 s forward and 8 s sideways at v = 0.67 z0 / s (0.2 m/s for Bolt);
+    * the QP options of the table (``torso_frame``, ``pivot_weight``, ``transfer_time``,
+      ``cop_scale``, ``held_joints``, ``held_mode``) as given, none when left out (:func:`spec_options`);
     * point feet (one contact point each, like Bolt): no ankle torque to zero, a short settle
       (0.02 s) and launch (0.25 s, COM 0.1 z0 inside the stance foot), swing-foot feedback
       Kp 40 / T^2, Kd 1.9 sqrt(Kp), weight 50 (Bolt's 1000 / 60 / 50 at T = 0.2 s); line feet (two points) walk
@@ -265,6 +298,10 @@ def spec_gait(path: str) -> Gait:
         kp = 40.0 / t_ssp**2
         config.update(settle_time=0.02, launch_time=0.25, launch_offset=round(0.1 * z0, 3),
                       wbc=dict(swing_foot=(float(round(kp)), float(round(1.9 * np.sqrt(kp), 1)), 50.0)))
+    options, wbc_options = spec_options(given)  # the QP options the [gait] table gives, if any
+    config.update(options)
+    if wbc_options:
+        config["wbc"] = {**config.get("wbc", {}), **wbc_options}
     return Gait(t_ssp=t_ssp, z0=z0, profile=profile,
                 fall_height=given.fall_height if given.fall_height is not None else round(0.55 * base_height, 3),
                 config=config)
