@@ -61,7 +61,7 @@ def test_velocity_profile_is_the_rate_limited_plateaus():
 def test_gaits_build_a_walking_controller_without_an_example():
     g1 = robots.load("g1")
     cfg = walking_config("g1", controller="hlip")
-    assert (cfg.t_ssp, cfg.z0, cfg.step_width, cfg.zero_stance_ankle_torque) == (0.4, 0.66, 0.24, False)
+    assert (cfg.t_ssp, cfg.z0, cfg.step_width, cfg.zero_stance_ankle_torque) == (0.3, 0.65, 0.2, False)  # robots.g1.GAIT
     assert cfg.controller == "hlip"
     WalkingController(g1, cfg)
     assert gait("cassie", "lateral").t_ssp == 0.4 and set(ROBOT_GAITS) == {"cassie", "g1", "bolt", "go2"}

@@ -39,7 +39,23 @@ class HeldJoints:
     sent. The held joints' accelerations are free variables of the QP fixed by the dynamics,
     not by a task: the QP plans the legs knowing the reaction of the held bodies, but cannot
     use them (e.g. swing a heavy torso as a reaction wheel). The posture task's rows on held
-    joints get weight 0 (:class:`wbc.controller.WholeBodyController`).
+    joints get weight 0 (:class:`wbc.controller.WholeBodyController`). This is
+    ``WbcConfig.held_mode = "torque"``.
+
+    ``held_mode = "acceleration"`` instead prescribes the held joints' accelerations in the QP
+    (:class:`wbc.constraints.JointServo`, gains ``held_acceleration = (k_p, k_d)`` in 1/s^2, 1/s):
+
+    .. math::
+
+        \\dot v_h = -k_p (q_h - q_{ref}) - k_d \\dot q_h, \\qquad
+        M \\dot v + h + D v = S_a^T \\tau_{QP} + S_h^T \\lambda_h + J_c^T f, \\qquad \\tau_{QP, h} = 0
+
+    with ``lambda_h`` free: the QP plans the legs as if the held bodies moved so (rigidly, with
+    ``k_p = k_d = 0``), whatever torque that takes; the motors still get ``tau_h`` above, not
+    ``lambda_h``. The QP's model and the plant then differ by ``S_h^T (tau_h - lambda_h)``.
+
+    Measured on the G1 (issue 37, MuJoCo, seed 1): both modes fell (10.0 s, 13.9 s of the
+    forward profile) where the whole body in the QP walks it; see :data:`robots.g1.HELD_JOINTS`.
 
     Args:
         names: (nu,) actuated joint names, in motor order.
