@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--gamma", type=positive_float, default=0.2, help="adaptation gain (Gamma = gamma I)")
     p.add_argument("--dead-zone", type=nonnegative_float, nargs=2, default=(0.0, 0.0), metavar=("P", "V"),
                    help="state-tracking dead zone on the prediction error (m, m/s)")
-    p.add_argument("--z-neg", type=finite_float, default=-0.01, help="end height of the swing foot Bezier, m (< 0: strike)")
+    p.add_argument("--z-neg", type=finite_float, default=None,
+                   help="end height of the swing foot Bezier, m (< 0: strike; default the gait's, -0.01 but for the G1)")
     p.add_argument("--gain", default="lqr", choices=("lqr", "deadbeat"), help="stepping feedback gain (default %(default)s)")
     p.add_argument("--impact-time", default="measured", choices=("measured", "nominal"),
                    help="horizon of the pre-impact prediction: measured step durations or T (default %(default)s)")
@@ -83,7 +84,8 @@ def main(argv: list[str] | None = None) -> dict:
         from walking.gaits import walking_config
 
         cfg = walking_config(args.robot, args.preset, t_ssp=t_ssp, z0=z0, controller=args.controller,
-                             gamma=args.gamma, dead_zone=tuple(args.dead_zone), z_neg=args.z_neg,
+                             gamma=args.gamma, dead_zone=tuple(args.dead_zone),
+                             **({} if args.z_neg is None else {"z_neg": args.z_neg}),
                              impact_time=args.impact_time, gain=args.gain,
                              safeguards=planners.Safeguards() if args.safeguards == "on" else planners.Safeguards.off(),
                              # on a slope the swing foot lands parallel to the stance foot (as in the paper)
@@ -118,7 +120,7 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
     from harness.metrics import foothold_drift, heading_summary, mean_step_duration, plateau_velocities
     from harness.plots import walk_plot, walk_title
     from harness.files import write_json
-    from harness.quality import qp_report, quality_from_series
+    from harness.quality import frame_rotations, qp_report, quality_from_series
     from walking import make_walking_controller
 
     route_engine_warnings()  # (MuJoCo's warnings to the log: no MUJOCO_LOG.TXT in the working folder)
@@ -201,7 +203,10 @@ def walk(args, out: str, head: dict, cfg, plateaus, drag, pushes, draw, user_pla
         **heading_summary(steps, episode.last.telemetry.base_heading_cmd if episode.last else 0.0),
         # how well the whole-body layer held the gait (t >= 3 s, the plant's own COM and pelvis)
         "quality": quality_from_series(series.arrays(), z0=cfg.z0, t_ssp=cfg.t_ssp, qp_failures=report["qp_failures"],
-                                       torque_limit=nominal.torque_limit),
+                                       torque_limit=nominal.torque_limit,
+                                       joint_names=list(nominal.actuated_joints),
+                                       torso_rotation=(frame_rotations(nominal, series.arrays()["q"], cfg.torso_frame)
+                                                       if cfg.torso_frame and series.rows("t") else None)),
     }
     title = walk_title(args.robot, args.controller, args.backend, payload=args.payload, drag=args.drag,
                        push=args.push, slope=args.slope, velocity_bias=args.velocity_bias, leg_scale=args.leg_scale,
