@@ -678,7 +678,7 @@ class Stepping3D:
 
     def pivot_shifts(self) -> tuple[float, float]:
         """``(delta_x, delta_y)`` (m): :meth:`SteppingController.pivot_shift` of both axes."""
-        return self.sagittal._pivot_shift, self.lateral._pivot_shift
+        return self.sagittal.pivot_shift(), self.lateral.pivot_shift()
 
     def reset(self) -> None:
         self.sagittal.reset()

@@ -118,19 +118,6 @@ class BipedGeometry(GaitGeometry):
             mask[self.ankle_motor[stance.value]] = True
         return mask
 
-    def pivot_weight(self) -> float:
-        """The config's ``pivot_weight`` (0: the horizontal COM left to foot placement)."""
-        return self.config.pivot_weight
-
-    def com_horizontal(self, pivot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """With ``pivot_weight``: the measured COM and velocity, and the LIP acceleration about the
-        stance pivot (``g / z0 (c - p)``, no feedback: the centre of pressure at the pivot); zeros
-        without."""
-        if not self.config.pivot_weight > 0:
-            return np.zeros(2), np.zeros(2), np.zeros(2)
-        c, dc = self.cache.com, self.cache.com_velocity
-        return c[:2].copy(), dc[:2].copy(), (9.81 / self.config.z0) * (c[:2] - pivot[:2])
-
     def orientation_weights(self, yaw_to_hips: bool) -> tuple[np.ndarray, np.ndarray]:
         """The config's weights; with ``yaw_to_hips``, the yaw rows of the base and swing-foot
         orientation tasks off where a hip-yaw output takes them over.

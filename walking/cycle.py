@@ -101,8 +101,9 @@ class GaitGeometry:
         return np.zeros(self.robot.nu, dtype=bool)
 
     def pivot_weight(self) -> float:
-        """Weight of the horizontal COM rows while stepping (0: left to foot placement)."""
-        return 0.0
+        """Weight of the horizontal COM rows while stepping (``config.pivot_weight``; 0: the
+        horizontal COM left to foot placement)."""
+        return self.config.pivot_weight
 
     def orientation_weights(self, yaw_to_hips: bool) -> tuple[np.ndarray, np.ndarray] | None:
         """(base (3,), swing (3,)) weights of the orientation tasks (None: leave them)."""
@@ -116,8 +117,14 @@ class GaitGeometry:
         landing heading relative to the step frame, rad)."""
 
     def com_horizontal(self, pivot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Horizontal COM reference (position, velocity, acceleration; (2,) each) while stepping."""
-        return np.zeros(2), np.zeros(2), np.zeros(2)
+        """Horizontal COM reference (position, velocity, acceleration; (2,) each) while stepping:
+        with ``pivot_weight`` the measured COM and velocity and the LIP acceleration about the
+        stance pivot ``pivot`` (3,), ``g / z0 (c - p)``, without feedback (the centre of pressure
+        at the pivot); zeros without."""
+        if not self.config.pivot_weight > 0:
+            return np.zeros(2), np.zeros(2), np.zeros(2)
+        c, dc = self.cache.com, self.cache.com_velocity
+        return c[:2], dc[:2], (planners.GRAVITY / self.config.z0) * (c[:2] - pivot[:2])
 
     def set_swing_references(self, stance: Stance, pivot: np.ndarray, ground: np.ndarray, rz: np.ndarray,
                              u_cmd: np.ndarray, s_hor: float, vertical: planners.TrajectoryPoint, t_impact: float,
@@ -537,8 +544,9 @@ class StepCycle:
                                    np.array([vel[0], vel[1], com.vel + dvz]), np.array([acc[0], acc[1], com.acc]))
         if self._base_rot[0] != self.base_heading:  # (it turns only with a yaw-rate command)
             self._base_rot = (self.base_heading, rot_z(self.base_heading))
-        self.wbc.base_orientation.set_reference(self._base_rot[1], np.array([0.0, 0.0, wz]), self._zero3)
-        self.wbc.set_torso_reference(self._base_rot[1], np.array([0.0, 0.0, wz]))
+        omega = np.array([0.0, 0.0, wz])
+        self.wbc.base_orientation.set_reference(self._base_rot[1], omega, self._zero3)
+        self.wbc.set_torso_reference(self._base_rot[1], omega)
         # --- QP
         t1 = time.perf_counter()
         res = self.wbc.solve(q, v)

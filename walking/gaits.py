@@ -49,50 +49,6 @@ PRESETS = {
     "sagittal": Gait(t_ssp=0.3, z0=0.75, profile="0:0:10,0.5:0:10,1.0:0:10,0:0.3:10", fall_height=CASSIE_FALL_HEIGHT),
     "lateral": Gait(t_ssp=0.4, z0=0.65, profile="0:0:10,0:0.2:10,0:0.4:10", fall_height=CASSIE_FALL_HEIGHT),
 }
-#: each robot's own gait (Cassie's are the presets: this entry is its default, the sagittal one)
-ROBOT_GAITS = {
-    "cassie": PRESETS["sagittal"],
-    # G1: its gait is robots.g1.GAIT (see there for what was measured), with these fields:
-    # flat feet keep their ankle torque (bounded by the sole's CoP limits, FlatContact), so the
-    # S2S origin is the sole centre; the pelvis and swing-foot yaw rows stay beside the hip-yaw
-    # outputs (hip_yaw_owns_yaw=False: with the handover it fell at 3.2 s of --profile
-    # 0:0:4,0.4:0:8 on c2bd496); the posture task holds the waist and arms (actuated joints 12-28)
-    # with weight 0.1, the legs 0.02; the swing foot's roll is held like its pitch (weights
-    # 1, 1, 0.05; 0.05 on roll let a flat foot land on its edge: stance foot rolled 1-5 deg);
-    # the swing foot ends its Bezier at the floor (z_neg 0): a flat foot struck 1 cm into it
-    # (-0.01, Cassie's) drifted +0.053 m/s in place, at 0 +0.039 (MuJoCo, seed 1, 6 s; with
-    # cop_scale 0.45 as well: +0.017).
-    "g1": None,
-    # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
-    # feet: no ankle torque to zero (the nearest motor is the knee). Speeds scaled by leg length
-    # (0.4 / 0.9 of Cassie's). Two points span no support area, so it cannot stand while
-    # settling: settle and launch are short. Measured (MuJoCo, adaptive-state,
-    # --profile 0:0:4,0.2:0:8), each change for the failure it removed:
-    # * touchdown at 1 N (3 N before; it weighs 12 N): the swing foot rests on the floor with
-    #   1-2 N while the QP asks zero force of it, so at 3 N the first touchdown came 0.1 s late
-    #   (phase 1.5), the COM ran backwards at 0.5 -> 1.3 m/s and Bolt fell at 1.6 s;
-    # * swing foot Kp 1000 / Kd 60 (Cassie's 300 / 35): the 0.2 s step of a 1.3 kg robot; at 300
-    #   the foot lagged its reference by 1-2 cm, scuffed (touchdowns detected mid-swing), landed
-    #   up to 15 cm from its target, and Bolt fell at 5.8 s (H-LIP at 2.5 s);
-    # * swing height 0.08 m (0.05) and swing-foot weight 50 (10): with --seed 2-4 (launch
-    #   velocity 0.07-0.08 m/s forward) the COM reaches 0.6-0.7 m/s before the first touchdown
-    #   (two points cannot stop it while settling), the first step is 0.25-0.3 m, and the swing
-    #   foot, moving forward faster than it lifted, stuck on the floor (2-7 N) while its knee
-    #   extended and lifted the body: touchdown detected at phase 0.5, fell at 0.6-0.7 s.
-    "bolt": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.2:0:8,0:0.2:8", fall_height=0.2,
-                 config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.08, launch_offset=0.03,
-                             touchdown_force=1.0, settle_time=0.02, launch_time=0.25,
-                             wbc=dict(swing_foot=(1000.0, 60.0, 50.0)))),
-    # Go2: trot (diagonal pairs FL+RR, FR+RL as the two virtual legs of a biped). COM 0.31 m
-    # standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14). Point feet: no ankle torque to zero.
-    "go2": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.5:0:8,0:0.2:8,0:0:0.5:8", fall_height=0.15, kind="trot",
-                config=dict(zero_stance_ankle_torque=False, hip_yaw_owns_yaw=False, z_max=0.08, launch_offset=0.0,
-                            touchdown_force=10.0, launch_time=0.5)),
-}
-
-
-
-
 def _g1_gait() -> Gait:
     """The G1's :class:`Gait`: :data:`robots.g1.GAIT` with the fields of its ``ROBOT_GAITS`` comment."""
     from robots import g1
@@ -125,7 +81,47 @@ def spec_options(given) -> tuple[dict, dict]:
     return config, wbc
 
 
-ROBOT_GAITS["g1"] = _g1_gait()
+#: each robot's own gait (Cassie's are the presets: this entry is its default, the sagittal one)
+ROBOT_GAITS = {
+    "cassie": PRESETS["sagittal"],
+    # G1: its gait is robots.g1.GAIT (see there for what was measured), with these fields:
+    # flat feet keep their ankle torque (bounded by the sole's CoP limits, FlatContact), so the
+    # S2S origin is the sole centre; the pelvis and swing-foot yaw rows stay beside the hip-yaw
+    # outputs (hip_yaw_owns_yaw=False: with the handover it fell at 3.2 s of --profile
+    # 0:0:4,0.4:0:8 on c2bd496); the posture task holds the waist and arms (actuated joints 12-28)
+    # with weight 0.1, the legs 0.02; the swing foot's roll is held like its pitch (weights
+    # 1, 1, 0.05; 0.05 on roll let a flat foot land on its edge: stance foot rolled 1-5 deg);
+    # the swing foot ends its Bezier at the floor (z_neg 0): a flat foot struck 1 cm into it
+    # (-0.01, Cassie's) drifted +0.053 m/s in place, at 0 +0.039 (MuJoCo, seed 1, 6 s; with
+    # cop_scale 0.45 as well: +0.017).
+    "g1": _g1_gait(),
+    # Bolt: COM 0.33 m standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14, near Cassie's). Point
+    # feet: no ankle torque to zero (the nearest motor is the knee). Speeds scaled by leg length
+    # (0.4 / 0.9 of Cassie's). Two points span no support area, so it cannot stand while
+    # settling: settle and launch are short. Measured (MuJoCo, adaptive-state,
+    # --profile 0:0:4,0.2:0:8), each change for the failure it removed:
+    # * touchdown at 1 N (3 N before; it weighs 12 N): the swing foot rests on the floor with
+    #   1-2 N while the QP asks zero force of it, so at 3 N the first touchdown came 0.1 s late
+    #   (phase 1.5), the COM ran backwards at 0.5 -> 1.3 m/s and Bolt fell at 1.6 s;
+    # * swing foot Kp 1000 / Kd 60 (Cassie's 300 / 35): the 0.2 s step of a 1.3 kg robot; at 300
+    #   the foot lagged its reference by 1-2 cm, scuffed (touchdowns detected mid-swing), landed
+    #   up to 15 cm from its target, and Bolt fell at 5.8 s (H-LIP at 2.5 s);
+    # * swing height 0.08 m (0.05) and swing-foot weight 50 (10): with --seed 2-4 (launch
+    #   velocity 0.07-0.08 m/s forward) the COM reaches 0.6-0.7 m/s before the first touchdown
+    #   (two points cannot stop it while settling), the first step is 0.25-0.3 m, and the swing
+    #   foot, moving forward faster than it lifted, stuck on the floor (2-7 N) while its knee
+    #   extended and lifted the body: touchdown detected at phase 0.5, fell at 0.6-0.7 s.
+    "bolt": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.2:0:8,0:0.2:8", fall_height=0.2,
+                 config=dict(zero_stance_ankle_torque=False, step_width=0.2, z_max=0.08, launch_offset=0.03,
+                             touchdown_force=1.0, settle_time=0.02, launch_time=0.25,
+                             wbc=dict(swing_foot=(1000.0, 60.0, 50.0)))),
+    # Go2: trot (diagonal pairs FL+RR, FR+RL as the two virtual legs of a biped). COM 0.31 m
+    # standing, z0 = 0.30; T = 0.2 s (lambda T = 1.14). Point feet: no ankle torque to zero.
+    "go2": Gait(t_ssp=0.2, z0=0.30, profile="0:0:4,0.5:0:8,0:0.2:8,0:0:0.5:8", fall_height=0.15, kind="trot",
+                config=dict(zero_stance_ankle_torque=False, hip_yaw_owns_yaw=False, z_max=0.08, launch_offset=0.0,
+                            touchdown_force=10.0, launch_time=0.5)),
+}
+
 
 #: the derived gaits of spec files, by (path, modification time): deriving loads the model
 _SPEC_GAITS: dict[tuple[str, int], Gait] = {}

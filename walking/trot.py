@@ -98,21 +98,10 @@ class TrotGeometry(GaitGeometry):
         """The virtual foot."""
         return self.pivot_position(leg)
 
-    def pivot_weight(self) -> float:
-        return self.config.pivot_weight
-
     def start_step(self, stance: Stance, pivot: np.ndarray, rz: np.ndarray) -> None:
         """Each swing foot relative to the virtual stance foot (step frame)."""
         self.swing_start = {f: (rz.T @ (self.cache.placement(self.sole[f]).translation - pivot))[:2]
                             for f in self.pairs[stance.other.value]}
-
-    def com_horizontal(self, pivot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The measured COM and velocity, and the LIP acceleration about the virtual stance foot
-        (``g / z0 (c - p)``, no feedback; zero with ``pivot_weight`` 0)."""
-        c, dc = self.cache.com, self.cache.com_velocity
-        lip = self.config.pivot_weight > 0
-        acc_xy = (9.81 / self.config.z0) * (c[:2] - pivot[:2]) if lip else np.zeros(2)
-        return c[:2], dc[:2], acc_xy
 
     def set_swing_references(self, stance: Stance, pivot: np.ndarray, ground: np.ndarray, rz: np.ndarray,
                              u_cmd: np.ndarray, s_hor: float, vertical: planners.TrajectoryPoint, t_impact: float,
