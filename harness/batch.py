@@ -894,7 +894,8 @@ def run_all(specs: Iterable[RunSpec], pool, progress: bool = True) -> list[dict]
 
     Records of finished runs are read back from their folders, each re-checked first
     (:func:`finished_runs`: whole, finished, started with the spec's arguments); the others
-    run again, with one line saying which and why. ``progress`` shows a tqdm bar over runs.
+    run again, with one line saying which and why. ``progress`` shows a tqdm bar over runs
+    when stderr is a terminal.
     A KeyboardInterrupt stops the pool and is re-raised after the records gathered so far
     are returned through the exception's ``records`` attribute.
     """
@@ -916,7 +917,8 @@ def run_all(specs: Iterable[RunSpec], pool, progress: bool = True) -> list[dict]
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(specs), initial=len(records), desc="runs", unit="run")
+        # (disable=None: a bar only on a terminal; a log file or a pipe gets no carriage returns)
+        bar = tqdm(total=len(specs), initial=len(records), desc="runs", unit="run", disable=None)
     running = pool.run(todo)
     try:
         for rec in running:

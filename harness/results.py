@@ -231,7 +231,7 @@ class RunGuard:
         signals.request_stop(signum)
         if not self.deferred:
             raise KeyboardInterrupt(_signal_name(signum))
-        log.warning("%s: stopping at the end of this tick", _signal_name(signum))
+        signals.announce(signum, "stopping at the end of this tick")
 
     def __enter__(self) -> RunGuard:
         _GUARD_DEPTH[0] += 1
@@ -261,7 +261,8 @@ class RunGuard:
         if exc_type is None and signum is not None and self.started:
             # a stop that landed after the loop's last check: the run still ends interrupted
             self.status, self.message = "interrupted", _signal_name(signum)
-            log.warning("run interrupted (%s) as it ended: writing its results", self.message)
+            log.log(logging.INFO if signals.announced() else logging.WARNING,
+                    "run interrupted (%s) as it ended: writing its results", self.message)
             return False
         if exc_type is None:
             self.status = "fell" if self.fell else "completed"
@@ -269,7 +270,9 @@ class RunGuard:
         if issubclass(exc_type, KeyboardInterrupt):
             self.status = "interrupted"
             self.message = str(exc) or (_signal_name(signum) if signum is not None else "KeyboardInterrupt")
-            log.warning("run interrupted (%s): writing the results so far", self.message)
+            # one line per stop: the signal's own line, if it had one, said it already
+            log.log(logging.INFO if signals.announced() else logging.WARNING,
+                    "run interrupted (%s): writing the results so far", self.message)
             return True
         if issubclass(exc_type, Exception):
             self.status, self.message = "error", f"{exc_type.__name__}: {exc}"

@@ -24,6 +24,8 @@ import pytest
 
 from example_runs import run_script, script_path
 
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
 from harness import batch, cli
 from harness.results import folder_in_use
 
@@ -267,6 +269,41 @@ def test_ctrl_c_while_the_script_starts_is_one_line(tmp_path, dispositions):
         lines = [ln for ln in err.strip().splitlines() if not ln.startswith("import time:")]
         assert len(lines) <= 1 and "Traceback" not in err, (name, delay, lines[-20:])
         assert proc.returncode in (-signal.SIGINT, 130, 1), (name, delay, proc.returncode)
+
+
+DROPPED_INTERRUPT = """
+import gc, os, signal, sys, weakref
+import harness.cli  # noqa: F401  (the examples' first import)
+from harness.results import RunGuard
+
+class Thing:
+    pass
+
+thing = Thing()
+# a Ctrl-C whose KeyboardInterrupt Python raises in a weakref callback, where it is dropped
+ref = weakref.ref(thing, lambda r: os.kill(os.getpid(), signal.SIGINT))
+del thing
+gc.collect()
+print("went on", flush=True)
+with RunGuard():
+    print("the run started", flush=True)
+"""
+
+
+def test_a_ctrl_c_python_drops_while_the_script_starts_still_stops_the_run(tmp_path):
+    """Python raises a signal's KeyboardInterrupt in whatever bytecode runs; in a weakref
+    callback (importlib's module locks have them) it is printed and dropped, and a walk then ran
+    to its end with exit 0 (seen once in 40 Ctrl-Cs 0.05 s after ``harness.cli`` imported). The
+    recorded signal stops the run when it takes its signals: one line, nonzero exit."""
+    script = tmp_path / "dropped.py"
+    script.write_text(DROPPED_INTERRUPT)
+    for dispositions in (background_job_dispositions, foreground_dispositions):
+        proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
+                              cwd=str(REPO), preexec_fn=dispositions,
+                              env={**os.environ, "PYTHONPATH": str(REPO)})
+        assert proc.stdout.split("\n")[0] == "went on" and "the run started" not in proc.stdout, proc.stdout
+        assert proc.stderr.strip().splitlines() == ["interrupted (Ctrl-C)"], proc.stderr[-2000:]
+        assert proc.returncode in (-signal.SIGINT, 130, 1), proc.returncode
 
 
 def test_repeated_warnings_are_rate_limited_with_a_count():
