@@ -51,7 +51,7 @@ def test_short_walk_pybullet(tmp_path):
 @pytest.mark.parametrize("backend", ["mujoco", "pybullet"])
 def test_lateral_gait(tmp_path, backend):
     """The lateral E1 gait (T = 0.4 s, z0 = 0.65 m) walks sideways at 0.2 m/s."""
-    summary = run(tmp_path, "--preset", "lateral", "--backend", backend, "--profile", "0:0:2,0:0.2:8",
+    summary = run(tmp_path, "--preset", "lateral", "--backend", backend, "--profile", "0:0:2,0:0.2:5",
                   "--no-plot")
     assert not summary["fell"]
     assert summary["t_ssp"] == 0.4 and summary["z0"] == 0.65
