@@ -25,9 +25,13 @@ def edited(tmp_path, biped: str, old: str, new: str) -> str:
     return str(path)
 
 
-def test_gait_derived_from_the_model(biped):
+def test_gait_derived_from_the_model(tmp_path, biped):
     g = spec_gait(biped)
-    assert g.z0 == pytest.approx(0.9 * 0.3266, abs=0.001)  # 0.9 of the standing COM height
+    assert g.z0 == pytest.approx(0.9 * 0.3433, abs=0.001)  # 0.9 of the standing COM height
+    # the spec's one [gait] value: the waist held outside the QP (its other way: the torso's task)
+    assert g.config["wbc"]["held_joints"] == {"waist_pitch": (20.0, 0.5)} and "torso_frame" not in g.config
+    other = spec_gait(edited(tmp_path, biped, 'held_joints = { "waist_pitch" = [20.0, 0.5] }', 'torso_frame = "torso"'))
+    assert other.config["torso_frame"] == "torso" and not other.config["wbc"].get("held_joints")
     assert g.t_ssp == pytest.approx(0.20)  # lambda T = 1.14, rounded to 10 ms
     assert g.config["step_width"] == pytest.approx(0.16)  # 0.8 of the feet's 0.2 m
     assert g.config["step_limits"]["lateral_min"] == pytest.approx(0.05)
