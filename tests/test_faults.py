@@ -79,6 +79,8 @@ def test_sigint_and_sigterm_mid_run_leave_complete_interrupted_results(tmp_path)
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 130, err
         assert "Traceback" not in err, err
+        # one line for the stop ("SIGTERM: stopping at the end of this tick"; the run's own line is INFO)
+        assert len([ln for ln in err.splitlines() if sig in ln]) == 1, err
         summary, series = load_results(out)
         assert summary["status"] == "interrupted" and summary["message"] == sig
         assert 0 < summary["ticks"] < 30000 and not summary["fell"]
