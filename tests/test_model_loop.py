@@ -62,6 +62,23 @@ def test_the_plant_lands_a_foot_with_a_plastic_impact(cassie):
         plant.step(np.full(cassie.model.nv, np.nan))
 
 
+def test_a_push_on_the_plant_keeps_its_contacts_and_loops(cassie):
+    """The force's share of the accelerations moves the base its way and holds the feet and loops."""
+    q = StandingController(cassie).equilibrium_configuration(cassie.q_stand)
+    plant = ModelPlant(cassie, q, dt=DT, force=lambda t: np.array([50.0, 0.0, 0.0]))
+    dv = plant.base_force_acceleration(np.array([50.0, 0.0, 0.0]))
+    assert dv[0] > 0.1 and abs(dv[1]) < 0.1 * dv[0], dv[:6]  # the pelvis is pushed forward (m/s^2)
+    pin.computeJointJacobians(cassie.model, plant.data, plant.q)
+    pin.updateFramePlacements(cassie.model, plant.data)
+    for points in cassie.feet.values():
+        for p in points:
+            jac = pin.getFrameJacobian(cassie.model, plant.data, plant._frames[p], pin.LOCAL_WORLD_ALIGNED)[:3]
+            assert np.abs(jac @ dv).max() < 1e-6
+    assert np.abs(cassie.loop_jacobian(plant.q) @ dv).max() < 1e-6
+    plant.step(np.zeros(cassie.model.nv))  # the plant applies it itself
+    assert plant.v == pytest.approx(DT * dv)
+
+
 def test_standing_on_the_model_holds_and_dips_the_com(cassie):
     ctrl = StandingController(cassie)
 
