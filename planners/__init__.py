@@ -16,7 +16,7 @@ from .estimators import (
     make_estimator,
 )
 from .gait import GaitClock, GaitTiming, ImpactTimeEstimator, StepTrajectories, StepTrajectoryConfig
-from .hlip import GRAVITY, HLIPModel
+from .hlip import GRAVITY, HLIPModel, shifted_flow
 from .horizon import HorizonPlanner, small_qp
 from .s2s import (
     P1Orbit,
@@ -57,7 +57,7 @@ __all__ = [
     "ESTIMATOR_METHODS", "EstimatorConfig", "ParameterEstimator", "ProjectionEstimator", "RLSEstimator",
     "make_estimator",
     "GaitClock", "GaitTiming", "ImpactTimeEstimator", "StepTrajectories", "StepTrajectoryConfig",
-    "GRAVITY", "HLIPModel",
+    "GRAVITY", "HLIPModel", "shifted_flow",
     "P1Orbit", "P2Orbit", "S2SModel", "bias_fixed_point", "condition_number", "controllability_matrix",
     "deadbeat_gain", "is_controllable", "lqr_gain", "p1_orbit_state", "p1_output_feedforward",
     "p2_orbit_states", "p2_output_feedforward", "p2_step_sizes", "split_feedforward",

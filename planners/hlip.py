@@ -20,6 +20,18 @@ from .s2s import P1Orbit, P2Orbit, S2SModel, p2_step_sizes
 GRAVITY = 9.81
 
 
+def shifted_flow(transition: np.ndarray, x: np.ndarray, pivot_shift: float = 0.0) -> np.ndarray:
+    """(2,) the LIP flow ``transition (2, 2)`` (:meth:`HLIPModel.ssp_transition`) of the state
+    ``x (2,)`` about a pivot moved by ``-d`` (``d = pivot_shift``, m): ``transition (x + [d, 0])
+    - [d, 0]``, written ``transition x + d [transition_00 - 1, transition_10]``; ``transition x``
+    for ``d = 0`` (no validation: the 1 kHz path calls it)."""
+    out = transition @ x
+    if pivot_shift != 0.0:
+        out[0] += pivot_shift * (transition[0, 0] - 1.0)
+        out[1] += pivot_shift * transition[1, 0]
+    return out
+
+
 @dataclass(frozen=True)
 class HLIPModel:
     """H-LIP of one horizontal axis.
@@ -91,8 +103,7 @@ class HLIPModel:
         x = check.array(x, (2,), "x")
         t = check.finite(t, "t")
         t_impact = self.t_ssp if t_impact is None else check.positive(t_impact, "t_impact")
-        d = np.array([check.finite(pivot_shift, "pivot_shift"), 0.0])
-        return self.ssp_transition(max(t_impact - t, 0.0)) @ (x + d) - d
+        return shifted_flow(self.ssp_transition(max(t_impact - t, 0.0)), x, check.finite(pivot_shift, "pivot_shift"))
 
     # --- closed forms -------------------------------------------------------------------
     @property

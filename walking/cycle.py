@@ -508,14 +508,10 @@ class StepCycle:
             self.hlip.predict_pre_impact(x_lat, t_step, t_impact)
         # hlip.predict_pre_impact of both axes, the transition to the impact computed once
         to_impact = self.hlip.ssp_transition(max(t_impact - t_step, 0.0))
-        self.x_pre[0] = to_impact @ x_sag
-        self.x_pre[1] = to_impact @ x_lat
-        if cfg.predict_with_offset:
-            # the flow about the pivot the learned offset stands for: Phi (x + [d, 0]) - [d, 0]
-            for k, d in enumerate(self.stepping.pivot_shifts()):
-                if d != 0.0:
-                    self.x_pre[k, 0] += d * (to_impact[0, 0] - 1.0)
-                    self.x_pre[k, 1] += d * to_impact[1, 0]
+        # the flow about the pivot the learned offset stands for (H-LIP's shift is 0)
+        d_sag, d_lat = self.stepping.pivot_shifts() if cfg.predict_with_offset else (0.0, 0.0)
+        self.x_pre[0] = planners.shifted_flow(to_impact, x_sag, d_sag)
+        self.x_pre[1] = planners.shifted_flow(to_impact, x_lat, d_lat)
         if tau < cfg.step_freeze_phase or not self._step_planned:
             # Desired steps u* = v T of the S2S orbit, with the step period that is walked: the
             # velocity from foot placement is the step length over the measured duration.
